@@ -1,0 +1,41 @@
+# Two commands do everything on a fresh machine (Python 3.11, root):
+#   make run    set up if needed, then run the workflow on config/config.yaml
+#   make test   set up if needed, then run the test suite
+# Set-up is idempotent: a second call checks a stamp and installs nothing.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.indoornav-installed
+CORES  ?= 2
+
+.PHONY: run test setup system-deps lint clean-results
+
+run: setup
+	$(BIN)/snakemake --cores $(CORES) --profile workflow/profiles/default
+
+test: setup
+	$(BIN)/python -m pytest -ra $(PYTEST_ARGS)
+
+lint: setup
+	$(BIN)/snakemake --lint
+	$(BIN)/snakefmt --check Snakefile workflow/rules
+
+setup: system-deps $(STAMP)
+
+# open3d links libusb-1.0; install it through apt only when the loader cannot find it.
+system-deps:
+	@ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || { \
+	  echo "installing libusb-1.0-0 (needed by open3d)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; }
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# torch is pinned (CPU build from the local wheel); plain `torch` would pull CUDA.
+	$(BIN)/python -m pip install -q 'torch==2.13.0'
+	$(BIN)/python -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+clean-results:
+	rm -rf results logs benchmarks .snakemake

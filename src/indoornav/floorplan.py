@@ -1,0 +1,411 @@
+"""Floor plans: a 2D occupancy raster per area with its exact pixel <-> world transform.
+
+Convention (ROS map_server): ``origin = (ox, oy)`` is the world position of the *lower-left
+corner* of the lower-left pixel; row 0 is the top row of the image (largest y), columns grow
+with x. Pixel ``(row, col)`` covers ``x in [ox + col*res, ox + (col+1)*res)`` and
+``y in [oy + (H-1-row)*res, oy + (H-row)*res)``; its centre is returned by
+:meth:`FloorPlan.pixel_to_world`. This class is the single place where that conversion lives.
+
+Building a plan from points (paper section 5.1, made robust): the floor height is the median
+z of the floor-class points; a cell is *busy* where at least ``min_points`` points of any class
+except the ignored ones (ceiling, floor, beam) lie between ``floor_z + floor_epsilon`` and
+``floor_z + robot_height``; *free* where it holds floor points and is not busy; cells with no
+floor point (unknown) count as busy.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import yaml
+
+from .classes import CLASS_COLORS, CLASS_ID, CLASSES, DEFAULT_IGNORED_CLASSES
+from .io import read_png, sha256_file, write_png_atomic, write_text_atomic
+
+FREE_VALUE = 255
+BUSY_VALUE = 0
+
+
+class FloorPlanError(ValueError):
+    """Bad input or parameters for a floor plan; the message names the file or key."""
+
+
+@dataclass
+class FloorPlan:
+    free: np.ndarray  # (H, W) bool, True = free
+    resolution: float  # metres per pixel
+    origin: tuple[float, float]  # world (x, y) of the lower-left corner of pixel (H-1, 0)
+    rooms: np.ndarray | None = None  # (H, W) uint16 room id (0 = none)
+    doors: np.ndarray | None = None  # (H, W) bool
+    room_names: dict[int, str] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    # -- geometry -------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.free.shape  # type: ignore[return-value]
+
+    @property
+    def height(self) -> int:
+        return self.free.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.free.shape[1]
+
+    def world_to_pixel(self, x, y):
+        """World metres -> integer (row, col) of the cell containing the point."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        col = np.floor((x - self.origin[0]) / self.resolution).astype(np.int64)
+        row = self.height - 1 - np.floor((y - self.origin[1]) / self.resolution).astype(np.int64)
+        return row, col
+
+    def world_to_pixel_float(self, x, y):
+        """World metres -> continuous (row, col) where integer values are cell centres."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        col = (x - self.origin[0]) / self.resolution - 0.5
+        row = self.height - 0.5 - (y - self.origin[1]) / self.resolution
+        return row, col
+
+    def pixel_to_world(self, row, col):
+        """(row, col), integer or continuous with integers at cell centres -> world metres."""
+        row = np.asarray(row, dtype=np.float64)
+        col = np.asarray(col, dtype=np.float64)
+        x = self.origin[0] + (col + 0.5) * self.resolution
+        y = self.origin[1] + (self.height - row - 0.5) * self.resolution
+        return x, y
+
+    def in_bounds(self, row, col):
+        row = np.asarray(row)
+        col = np.asarray(col)
+        return (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+
+    def is_free_world(self, x, y):
+        row, col = self.world_to_pixel(x, y)
+        ok = self.in_bounds(row, col)
+        out = np.zeros(np.shape(row), dtype=bool)
+        out[ok] = self.free[row[ok], col[ok]]
+        return out
+
+    def room_at(self, x, y):
+        """Room id (0 = none) at world points."""
+        if self.rooms is None:
+            raise FloorPlanError("this floor plan has no rooms raster")
+        row, col = self.world_to_pixel(x, y)
+        ok = self.in_bounds(row, col)
+        out = np.zeros(np.shape(row), dtype=np.int64)
+        out[ok] = self.rooms[row[ok], col[ok]]
+        return out
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) of the raster in world metres."""
+        ox, oy = self.origin
+        return ox, ox + self.width * self.resolution, oy, oy + self.height * self.resolution
+
+    # -- files ----------------------------------------------------------------------
+    def save(self, directory: str | os.PathLike) -> dict[str, Path]:
+        """Write floorplan.png/.yaml, rooms.png, doors.png into ``directory`` (atomically)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        paths = {"floorplan": d / "floorplan.png", "yaml": d / "floorplan.yaml"}
+        img = np.where(self.free, FREE_VALUE, BUSY_VALUE).astype(np.uint8)
+        write_png_atomic(paths["floorplan"], img)
+        if self.rooms is not None:
+            paths["rooms"] = d / "rooms.png"
+            write_png_atomic(paths["rooms"], self.rooms.astype(np.uint16))
+        if self.doors is not None:
+            paths["doors"] = d / "doors.png"
+            write_png_atomic(paths["doors"], np.where(self.doors, 255, 0).astype(np.uint8))
+        doc = {
+            "image": "floorplan.png",
+            "resolution": float(self.resolution),
+            "origin": [float(self.origin[0]), float(self.origin[1]), 0.0],
+            "negate": 0,
+            "occupied_thresh": 0.65,
+            "free_thresh": 0.196,
+            "mode": "trinary",
+            "indoornav": {
+                **self.meta,
+                "rooms_image": "rooms.png" if self.rooms is not None else None,
+                "doors_image": "doors.png" if self.doors is not None else None,
+                "room_names": {int(k): v for k, v in sorted(self.room_names.items())},
+            },
+        }
+        write_text_atomic(paths["yaml"], yaml.safe_dump(doc, sort_keys=False))
+        return paths
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> "FloorPlan":
+        """Load from a directory holding floorplan.yaml, or from the yaml file itself."""
+        p = Path(path)
+        yml = p / "floorplan.yaml" if p.is_dir() else p
+        if not yml.is_file():
+            raise FileNotFoundError(f"{yml}: floor plan yaml missing (run the floorplans stage first)")
+        doc = yaml.safe_load(yml.read_text())
+        for key in ("image", "resolution", "origin"):
+            if key not in doc:
+                raise FloorPlanError(f"{yml}: key {key!r} missing (expected ROS map_server keys)")
+        img = read_png(yml.parent / doc["image"])
+        if img.ndim == 3:
+            img = img.mean(axis=2)
+        occ = img.astype(np.float64) / 255.0
+        if not doc.get("negate", 0):
+            occ = 1.0 - occ
+        free = occ < float(doc.get("free_thresh", 0.196))
+        ext = doc.get("indoornav") or {}
+        rooms = doors = None
+        if ext.get("rooms_image"):
+            rooms = read_png(yml.parent / ext["rooms_image"]).astype(np.uint16)
+        if ext.get("doors_image"):
+            doors = read_png(yml.parent / ext["doors_image"]) > 127
+        ox, oy = float(doc["origin"][0]), float(doc["origin"][1])
+        if len(doc["origin"]) > 2 and float(doc["origin"][2]) != 0.0:
+            raise FloorPlanError(f"{yml}: origin yaw {doc['origin'][2]} is not supported (must be 0)")
+        names = {int(k): str(v) for k, v in (ext.get("room_names") or {}).items()}
+        meta = {k: v for k, v in ext.items() if k not in ("rooms_image", "doors_image", "room_names")}
+        return FloorPlan(
+            free=free,
+            resolution=float(doc["resolution"]),
+            origin=(ox, oy),
+            rooms=rooms,
+            doors=doors,
+            room_names=names,
+            meta=meta,
+        )
+
+
+# ----------------------------------------------------------------------------------------
+# Building from points
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class FloorPlanParams:
+    resolution: float = 0.05
+    robot_height: float = 1.0
+    floor_epsilon: float = 0.08
+    min_points: int = 3
+    margin: float = 0.5
+    ignored_classes: tuple[str, ...] = DEFAULT_IGNORED_CLASSES
+    max_cells: int = 200_000_000
+
+    def validate(self, where: str = "floorplan") -> None:
+        for key in ("resolution", "robot_height", "floor_epsilon"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise FloorPlanError(f"{where}.{key} = {v!r}: must be a positive number of metres")
+        if self.floor_epsilon >= self.robot_height:
+            raise FloorPlanError(
+                f"{where}.floor_epsilon ({self.floor_epsilon}) must be below robot_height ({self.robot_height})"
+            )
+        if int(self.min_points) < 1:
+            raise FloorPlanError(f"{where}.min_points = {self.min_points}: must be >= 1")
+        for c in self.ignored_classes:
+            if c not in CLASS_ID:
+                raise FloorPlanError(f"{where}.ignored_classes: unknown class {c!r}; known: {', '.join(CLASSES)}")
+
+
+def _iter_point_batches(points_path: str | os.PathLike, columns: list[str]) -> Iterable[dict[str, np.ndarray]]:
+    import pyarrow.parquet as pq
+
+    pf = pq.ParquetFile(points_path)
+    for i in range(pf.num_row_groups):
+        t = pf.read_row_group(i, columns=columns)
+        yield {c: t.column(c).to_numpy() for c in columns}
+
+
+def estimate_floor_z(points_path: str | os.PathLike) -> float:
+    """Median z of the floor-class points (robust to clutter and the odd stray point)."""
+    fid = CLASS_ID["floor"]
+    zs = []
+    for b in _iter_point_batches(points_path, ["z", "cls"]):
+        zs.append(b["z"][b["cls"] == fid])
+    z = np.concatenate(zs) if zs else np.empty(0, np.float32)
+    if z.size == 0:
+        raise FloorPlanError(
+            f"{points_path}: the area has no floor points (class 'floor'); a floor plan needs them "
+            "to find the floor height and the free space"
+        )
+    return float(np.median(z.astype(np.float64)))
+
+
+def grid_for_bounds(xmin, xmax, ymin, ymax, params: FloorPlanParams, where: str = "") -> tuple[tuple[float, float], tuple[int, int]]:
+    """Origin (snapped to the resolution) and shape (H, W) covering the bounds plus margin.
+
+    Raises before any allocation when the raster would exceed ``params.max_cells``.
+    """
+    res = float(params.resolution)
+    ox = np.floor((xmin - params.margin) / res) * res
+    oy = np.floor((ymin - params.margin) / res) * res
+    w = int(np.ceil((xmax + params.margin - ox) / res))
+    h = int(np.ceil((ymax + params.margin - oy) / res))
+    cells = w * h
+    if cells > params.max_cells:
+        raise FloorPlanError(
+            f"{where}floorplan.resolution = {res} m gives a {h} x {w} raster ({cells:,} cells, "
+            f"about {cells * 12 / 2**30:.1f} GiB while building), above floorplan.max_cells = "
+            f"{params.max_cells:,}; use a coarser resolution or raise max_cells"
+        )
+    return (float(ox), float(oy)), (h, w)
+
+
+def build_floorplan(
+    points_path: str | os.PathLike,
+    rooms_csv: str | os.PathLike | None,
+    params: FloorPlanParams | None = None,
+) -> FloorPlan:
+    """Floor plan of one area from its ``points.parquet`` (streamed by row group)."""
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    params = params or FloorPlanParams()
+    params.validate()
+    points_path = Path(points_path)
+    if not points_path.is_file():
+        raise FileNotFoundError(f"{points_path}: points file missing (run the scenes stage first)")
+    floor_z = estimate_floor_z(points_path)
+    lo, hi = floor_z + params.floor_epsilon, floor_z + params.robot_height
+    ignored = np.array([CLASS_ID[c] for c in params.ignored_classes], dtype=np.int64)
+    fid, cid, did = CLASS_ID["floor"], CLASS_ID["ceiling"], CLASS_ID["door"]
+
+    # Pass 1: bounds of everything but the ceiling (ceilings can overhang balconies).
+    xmin = ymin = np.inf
+    xmax = ymax = -np.inf
+    for b in _iter_point_batches(points_path, ["x", "y", "cls"]):
+        m = b["cls"] != cid
+        if m.any():
+            xmin = min(xmin, float(b["x"][m].min()))
+            xmax = max(xmax, float(b["x"][m].max()))
+            ymin = min(ymin, float(b["y"][m].min()))
+            ymax = max(ymax, float(b["y"][m].max()))
+    origin, (h, w) = grid_for_bounds(xmin, xmax, ymin, ymax, params)
+    plan = FloorPlan(free=np.zeros((h, w), bool), resolution=params.resolution, origin=origin)
+
+    busy_count = np.zeros(h * w, dtype=np.int32)
+    floor_count = np.zeros(h * w, dtype=np.int32)
+    door_count = np.zeros(h * w, dtype=np.int32)
+    room_pairs: list[np.ndarray] = []
+    # Pass 2: counts per cell.
+    for b in _iter_point_batches(points_path, ["x", "y", "z", "cls", "room"]):
+        row, col = plan.world_to_pixel(b["x"], b["y"])
+        idx = row * w + col
+        cls = b["cls"].astype(np.int64)
+        z = b["z"]
+        is_floor = cls == fid
+        band = (z >= lo) & (z <= hi)
+        obstacle = band & ~np.isin(cls, ignored)
+        busy_count += np.bincount(idx[obstacle], minlength=h * w).astype(np.int32)
+        floor_count += np.bincount(idx[is_floor], minlength=h * w).astype(np.int32)
+        door = band & (cls == did)
+        if door.any():
+            door_count += np.bincount(idx[door], minlength=h * w).astype(np.int32)
+        if is_floor.any():
+            key = idx[is_floor].astype(np.int64) * 65536 + b["room"][is_floor].astype(np.int64)
+            u, c = np.unique(key, return_counts=True)
+            room_pairs.append(np.stack([u, c], axis=1))
+    busy = busy_count >= params.min_points
+    free = (floor_count > 0) & ~busy
+    plan.free = free.reshape(h, w)
+
+    # Room per free cell: the room that owns most of its floor points.
+    rooms = np.zeros(h * w, dtype=np.uint16)
+    if room_pairs:
+        pairs = np.concatenate(room_pairs)
+        u, inv = np.unique(pairs[:, 0], return_inverse=True)
+        counts = np.bincount(inv, weights=pairs[:, 1])
+        # Merge duplicates then pick, per cell, the room with the largest count.
+        cell = u // 65536
+        room = (u % 65536).astype(np.uint16)
+        order = np.lexsort((-counts, cell))
+        cell_o, room_o = cell[order], room[order]
+        first = np.ones(len(cell_o), bool)
+        first[1:] = cell_o[1:] != cell_o[:-1]
+        rooms[cell_o[first]] = room_o[first]
+    rooms[~free] = 0
+    plan.rooms = rooms.reshape(h, w)
+    plan.doors = (door_count >= params.min_points).reshape(h, w)
+
+    if rooms_csv is not None and Path(rooms_csv).is_file():
+        df = pd.read_csv(rooms_csv)
+        plan.room_names = {int(r.id): str(r.name) for r in df.itertuples()}
+    plan.meta = {
+        "floor_z": floor_z,
+        "robot_height": float(params.robot_height),
+        "floor_epsilon": float(params.floor_epsilon),
+        "min_points": int(params.min_points),
+        "ignored_classes": list(params.ignored_classes),
+        "source": points_path.name,
+        "source_sha256": sha256_file(points_path),
+        "n_points": int(pq.ParquetFile(points_path).metadata.num_rows),
+    }
+    return plan
+
+
+def free_space_iou(a: np.ndarray, b: np.ndarray) -> float:
+    a = np.asarray(a, bool)
+    b = np.asarray(b, bool)
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0
+
+
+# ----------------------------------------------------------------------------------------
+# Preview (the paper's Figure 3, with room names)
+# ----------------------------------------------------------------------------------------
+
+
+def _room_palette(n: int) -> np.ndarray:
+    rng = np.random.default_rng(12345)
+    pal = rng.integers(90, 240, size=(max(n, 1) + 1, 3)).astype(np.uint8)
+    pal[0] = (0, 0, 0)
+    return pal
+
+
+def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | None = None) -> np.ndarray:
+    """An RGB picture of the plan: rooms tinted, busy black, doors brown, room names written.
+
+    ``paths`` are optional (N, 2) arrays of world (x, y) drawn on top (start blue, goal green).
+    """
+    import cv2
+
+    h, w = plan.shape
+    img = np.zeros((h, w, 3), np.uint8)
+    img[plan.free] = (255, 255, 255)
+    if plan.rooms is not None:
+        pal = _room_palette(int(plan.rooms.max()))
+        tint = pal[plan.rooms]
+        m = plan.free & (plan.rooms > 0)
+        img[m] = (0.55 * 255 + 0.45 * tint[m]).astype(np.uint8)
+    if plan.doors is not None:
+        img[plan.doors] = CLASS_COLORS[CLASS_ID["door"]]
+    img = cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+    if paths:
+        for p in paths:
+            r, c = plan.world_to_pixel_float(p[:, 0], p[:, 1])
+            pts = np.stack([(c + 0.5) * scale, (r + 0.5) * scale], axis=1).round().astype(np.int32)
+            cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (220, 30, 30), max(1, scale), cv2.LINE_AA)
+            cv2.circle(img, tuple(int(v) for v in pts[0]), 3 * scale, (30, 60, 230), -1, cv2.LINE_AA)
+            cv2.circle(img, tuple(int(v) for v in pts[-1]), 3 * scale, (30, 180, 40), -1, cv2.LINE_AA)
+    if plan.rooms is not None and plan.room_names:
+        ids, inv = np.unique(plan.rooms[plan.rooms > 0], return_inverse=True)
+        rr, cc = np.nonzero(plan.rooms > 0)
+        for k, rid in enumerate(ids):
+            sel = inv == k
+            if sel.sum() < 40:
+                continue
+            name = plan.room_names.get(int(rid), str(rid))
+            r0, c0 = np.median(rr[sel]), np.median(cc[sel])
+            fs = 0.3 * scale
+            (tw, th), _ = cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)
+            org = (int(c0 * scale - tw / 2), int(r0 * scale + th / 2))
+            cv2.putText(img, name, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (20, 20, 20), 1, cv2.LINE_AA)
+    return img
+
+
+def save_preview(plan: FloorPlan, path: str | os.PathLike, scale: int = 2, paths=None) -> None:
+    write_png_atomic(path, render_preview(plan, scale=scale, paths=paths))
