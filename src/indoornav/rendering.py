@@ -1,0 +1,634 @@
+"""Camera views along trajectories (RGB, depth, semantics) by CPU ray casting.
+
+The renderer casts one ray per pixel through Open3D's ``RaycastingScene`` (Embree) over a
+:class:`indoornav.mesh.LabelledMesh`; all per-pixel work after the cast is vectorised numpy.
+
+Camera convention
+-----------------
+* Intrinsics are OpenCV's pinhole ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` with camera
+  axes x right, y down, z forward (optical axis). Pixel ``(row v, col u)`` has its centre at
+  the integer image coordinates ``(u, v)`` (OpenCV's convention), so
+  ``fx = fy = (W / 2) / tan(hfov / 2)``, ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``; the
+  horizontal field of view spans the outer pixel *edges*. A camera-frame point ``(X, Y, Z)``
+  projects to ``u = fx X / Z + cx``, ``v = fy Y / Z + cy`` and is seen in pixel
+  ``(round(v), round(u))``.
+* Pose: world frame metres, z up; the camera sits at ``(x, y, z)`` with
+  ``z = floor_z + camera_height`` and looks along the world yaw (counter-clockwise from +x),
+  pitch and roll zero. Its axes in the world are ``x_c = (sin yaw, -cos yaw, 0)`` (right),
+  ``y_c = (0, 0, -1)`` (down), ``z_c = (cos yaw, sin yaw, 0)`` (forward).
+* Extrinsics: world-to-camera ``[R | t]`` with ``p_cam = R p_world + t``, ``R`` rows
+  ``x_c, y_c, z_c`` and ``t = -R C`` (``C`` the camera centre). ``frames.parquet`` stores K as
+  ``fx, fy, cx, cy`` and ``[R | t]`` row-major as the 12 floats ``world_to_camera``.
+
+Outputs per view
+----------------
+* ``rgb`` (H, W, 3) uint8: vertex colours interpolated with the hit's barycentric
+  coordinates, times a per-face shading factor ``ambient + diffuse * |n . l|`` (``n`` the face
+  normal, ``l`` a fixed light direction; two-sided), black where nothing is hit;
+* ``depth`` (H, W) float32: z-depth in metres along the optical axis (not the ray length),
+  0 where nothing is hit. Saved as uint16 millimetres (rounded, clipped at 65.535 m);
+* ``semantic`` (H, W) uint8: class id (:data:`indoornav.classes.CLASSES`), 255 = no hit;
+* ``instance`` (H, W) int32: the face's instance id, -1 = no hit (saved as uint16 PNG with
+  65535 = no hit);
+* ``room`` (H, W) int32: the face's room id (``rooms.csv``), 0 = none or no hit (uint16 PNG).
+
+Rays are scaled so that their camera-frame z component is 1: Embree's hit distance is then
+the z-depth itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .mesh import LabelledMesh
+
+MODALITIES: tuple[str, ...] = ("rgb", "depth", "semantic", "instance", "room")
+SEMANTIC_NONE = 255
+INSTANCE_NONE_PNG = 65535
+DEPTH_MAX_MM = 65535
+# Light direction (world, towards the light) and the shading weights; |n . l| with
+# l = normalise(0.35, 0.55, 0.76) gives floors/ceilings 0.84, walls facing +-x 0.58, +-y 0.71.
+LIGHT_DIR = (0.35, 0.55, 0.76)
+AMBIENT = 0.35
+DIFFUSE = 0.65
+
+
+class RenderError(ValueError):
+    """Bad input or parameters for rendering; the message names the file or key."""
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """A pinhole camera: image size, horizontal field of view, height above the floor."""
+
+    width: int = 64
+    height: int = 64
+    fov_deg: float = 90.0
+    height_m: float = 0.8  # camera height above the floor (robot.camera_height)
+
+    def validate(self, where: str = "datasets.<name>") -> None:
+        for key in ("width", "height"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, np.integer)) and 1 <= int(v) <= 8192):
+                raise RenderError(f"{where}.{key} = {v!r}: expected an integer number of pixels in 1..8192")
+        if not (isinstance(self.fov_deg, (int, float)) and 0.0 < float(self.fov_deg) < 180.0):
+            raise RenderError(f"{where}.fov_deg = {self.fov_deg!r}: expected a horizontal field of view in (0, 180) degrees")
+        if not (isinstance(self.height_m, (int, float)) and math.isfinite(self.height_m)):
+            raise RenderError(f"robot.camera_height = {self.height_m!r}: expected a number of metres")
+
+    @property
+    def fx(self) -> float:
+        return (self.width / 2.0) / math.tan(math.radians(self.fov_deg) / 2.0)
+
+    @property
+    def fy(self) -> float:
+        return self.fx
+
+    @property
+    def cx(self) -> float:
+        return (self.width - 1) / 2.0
+
+    @property
+    def cy(self) -> float:
+        return (self.height - 1) / 2.0
+
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+def camera_rotation(yaw) -> np.ndarray:
+    """World-to-camera rotations ``R`` (N, 3, 3) for yaws (radians); rows are x_c, y_c, z_c."""
+    yaw = np.atleast_1d(np.asarray(yaw, dtype=np.float64))
+    c, s = np.cos(yaw), np.sin(yaw)
+    z = np.zeros_like(c)
+    R = np.empty((len(yaw), 3, 3))
+    R[:, 0] = np.stack([s, -c, z], axis=1)
+    R[:, 1] = np.stack([z, z, z - 1.0], axis=1)
+    R[:, 2] = np.stack([c, s, z], axis=1)
+    return R
+
+
+def world_to_camera(x, y, z, yaw) -> np.ndarray:
+    """World-to-camera ``[R | t]`` (N, 3, 4) for camera centres (x, y, z) and yaws."""
+    R = camera_rotation(yaw)
+    C = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, z))), axis=1)
+    t = -np.einsum("nij,nj->ni", R, C)
+    return np.concatenate([R, t[:, :, None]], axis=2)
+
+
+def project(points_world: np.ndarray, K: np.ndarray, Rt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project world points (M, 3) with K and one [R|t] (3, 4): (u, v) image coords and z-depth."""
+    p = np.asarray(points_world, np.float64) @ Rt[:, :3].T + Rt[:, 3]
+    uv = p @ np.asarray(K, np.float64).T
+    return uv[:, :2] / uv[:, 2:3], p[:, 2]
+
+
+def estimate_floor_z(mesh: LabelledMesh) -> float:
+    """Median z of the vertices of floor-class faces (the lowest vertex if there is no floor)."""
+    from .classes import CLASS_ID
+
+    tri = mesh.triangles[mesh.face_cls == CLASS_ID["floor"]]
+    if len(tri) == 0:
+        return float(mesh.vertices[:, 2].min()) if len(mesh.vertices) else 0.0
+    return float(np.median(mesh.vertices[tri.reshape(-1), 2].astype(np.float64)))
+
+
+class Renderer:
+    """Render views of one mesh; build once per area, call :meth:`render` for batches of poses.
+
+    ``floor_z``: the area's floor height (``FloorPlan.meta["floor_z"]``); when None it is the
+    median z of the mesh's floor faces. ``nthreads``: Embree threads (0 = all cores).
+    ``max_rays``: rays per ``cast_rays`` call (bounds memory; about 60 bytes per ray).
+    """
+
+    def __init__(
+        self,
+        mesh: LabelledMesh,
+        camera: CameraSpec,
+        nthreads: int = 0,
+        floor_z: float | None = None,
+        max_rays: int = 1 << 21,
+        light_dir: Sequence[float] = LIGHT_DIR,
+        ambient: float = AMBIENT,
+        diffuse: float = DIFFUSE,
+    ) -> None:
+        import open3d as o3d
+
+        camera.validate()
+        if mesh.n_faces == 0:
+            raise RenderError("the mesh has no faces; nothing to render (check the scenes stage output)")
+        self.mesh = mesh
+        self.camera = camera
+        self.nthreads = int(nthreads)
+        self.floor_z = float(estimate_floor_z(mesh) if floor_z is None else floor_z)
+        self.camera_z = self.floor_z + float(camera.height_m)
+        self.max_rays = int(max_rays)
+        self._o3d = o3d
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(
+            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(mesh.triangles.astype(np.uint32))),
+        )
+        # Camera-frame ray directions with z = 1 (so t_hit is the z-depth), pixel centres.
+        W, H = camera.width, camera.height
+        u = (np.arange(W, dtype=np.float64) - camera.cx) / camera.fx
+        v = (np.arange(H, dtype=np.float64) - camera.cy) / camera.fy
+        uu, vv = np.meshgrid(u, v)
+        self._dirs_cam = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)  # (HW, 3)
+        # Per-face shaded corner colours: c0, c1 - c0, c2 - c0 (float32, 0..255).
+        l = np.asarray(light_dir, np.float64)
+        l = l / np.linalg.norm(l)
+        n = mesh.face_normals().astype(np.float64)
+        self.face_shade = (ambient + diffuse * np.abs(n @ l)).astype(np.float32)
+        col = mesh.vertex_colors.astype(np.float32)[mesh.triangles]  # (M, 3 corners, 3)
+        col *= self.face_shade[:, None, None]
+        self._c0 = np.ascontiguousarray(col[:, 0])
+        self._e1 = np.ascontiguousarray(col[:, 1] - col[:, 0])
+        self._e2 = np.ascontiguousarray(col[:, 2] - col[:, 0])
+        # Lookup tables with a sentinel entry at index M for "no hit".
+        m = mesh.n_faces
+        self._cls = np.append(mesh.face_cls, np.uint8(SEMANTIC_NONE)).astype(np.uint8)
+        self._inst = np.append(mesh.face_instance, np.int32(-1)).astype(np.int32)
+        self._room = np.append(np.maximum(mesh.face_room, 0), np.int32(0)).astype(np.int32)
+        self._n_faces = m
+
+    # -- camera -----------------------------------------------------------------------
+    def K(self) -> np.ndarray:
+        return self.camera.K()
+
+    def extrinsics(self, poses: np.ndarray, camera_z: float | np.ndarray | None = None) -> np.ndarray:
+        poses = self._check_poses(poses)
+        z = self.camera_z if camera_z is None else camera_z
+        z = np.broadcast_to(np.asarray(z, np.float64), (len(poses),))
+        return world_to_camera(poses[:, 0], poses[:, 1], z, poses[:, 2])
+
+    @staticmethod
+    def _check_poses(poses) -> np.ndarray:
+        p = np.asarray(poses, dtype=np.float64)
+        if p.ndim == 1 and p.shape[0] == 3:
+            p = p[None]
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise RenderError(f"poses: expected an (N, 3) array of (x, y, yaw), got shape {p.shape}")
+        if not np.isfinite(p).all():
+            raise RenderError("poses: non-finite values (NaN/inf) in (x, y, yaw)")
+        return p
+
+    def rays(self, poses: np.ndarray, camera_z=None) -> np.ndarray:
+        """The (N, H, W, 6) float32 rays of the views (origin, direction with camera z = 1)."""
+        Rt = self.extrinsics(poses, camera_z)
+        R = Rt[:, :, :3]
+        C = -np.einsum("nji,nj->ni", R, Rt[:, :, 3])  # C = -R^T t
+        n, hw = len(Rt), len(self._dirs_cam)
+        out = np.empty((n, hw, 6), np.float32)
+        out[:, :, :3] = C[:, None, :]
+        # world dir = R^T d_cam  ->  d_cam @ R
+        out[:, :, 3:] = np.einsum("pk,nkj->npj", self._dirs_cam, R)
+        return out.reshape(n, self.camera.height, self.camera.width, 6)
+
+    # -- rendering --------------------------------------------------------------------
+    def cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
+        """Bare ``cast_rays`` on prepared rays (t_hit, primitive_ids, primitive_uvs)."""
+        o3c = self._o3d.core
+        res = self.scene.cast_rays(o3c.Tensor.from_numpy(np.ascontiguousarray(rays)), nthreads=self.nthreads)
+        return {k: res[k].numpy() for k in ("t_hit", "primitive_ids", "primitive_uvs")}
+
+    def render(
+        self,
+        poses: np.ndarray,
+        modalities: Iterable[str] = ("rgb", "depth", "semantic"),
+        camera_z: float | np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Render (N, 3) poses (x, y, yaw); returns {modality: (N, H, W[, 3]) array}.
+
+        ``camera_z`` overrides the camera height (scalar or per pose; default floor_z +
+        camera height). Batches of up to ``max_rays`` rays go to one ``cast_rays`` call.
+        """
+        mods = tuple(modalities)
+        for m in mods:
+            if m not in MODALITIES:
+                raise RenderError(f"modality {m!r} unknown; expected a subset of {list(MODALITIES)}")
+        poses = self._check_poses(poses)
+        n = len(poses)
+        H, W = self.camera.height, self.camera.width
+        zs = np.broadcast_to(np.asarray(self.camera_z if camera_z is None else camera_z, np.float64), (n,))
+        out: dict[str, np.ndarray] = {}
+        shapes = {"rgb": (n, H, W, 3), "depth": (n, H, W), "semantic": (n, H, W), "instance": (n, H, W), "room": (n, H, W)}
+        dtypes = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint8, "instance": np.int32, "room": np.int32}
+        for m in mods:
+            out[m] = np.empty(shapes[m], dtypes[m])
+        per = max(1, self.max_rays // (H * W))
+        for a in range(0, n, per):
+            b = min(n, a + per)
+            hit = self.cast(self.rays(poses[a:b], zs[a:b]))
+            self._shade(hit, {m: out[m][a:b] for m in mods})
+        return out
+
+    def _shade(self, hit: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> None:
+        t = hit["t_hit"]
+        ok = np.isfinite(t)
+        prim = hit["primitive_ids"].astype(np.int64)
+        prim[~ok] = self._n_faces  # sentinel
+        if "depth" in out:
+            out["depth"][...] = np.where(ok, t, 0.0)
+        if "semantic" in out:
+            out["semantic"][...] = self._cls[prim]
+        if "instance" in out:
+            out["instance"][...] = self._inst[prim]
+        if "room" in out:
+            out["room"][...] = self._room[prim]
+        if "rgb" in out:
+            p = prim[ok]
+            uv = hit["primitive_uvs"][ok]
+            c = self._c0[p] + uv[:, 0:1] * self._e1[p] + uv[:, 1:2] * self._e2[p]
+            rgb = np.zeros(t.shape + (3,), np.uint8)
+            rgb[ok] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
+            out["rgb"][...] = rgb
+
+
+# ----------------------------------------------------------------------------------------
+# Encoding for files
+# ----------------------------------------------------------------------------------------
+
+
+def depth_to_png(depth_m: np.ndarray) -> np.ndarray:
+    """Metres (0 = no hit) -> uint16 millimetres, rounded, clipped at 65535 (65.535 m)."""
+    d = np.asarray(depth_m, np.float64)
+    mm = np.where(np.isfinite(d) & (d > 0), np.rint(d * 1000.0), 0.0)
+    return np.clip(mm, 0, DEPTH_MAX_MM).astype(np.uint16)
+
+
+def png_from_depth(png: np.ndarray) -> np.ndarray:
+    """uint16 millimetres -> float32 metres (0 stays 0 = no hit)."""
+    return np.asarray(png, np.float32) / 1000.0
+
+
+def instance_to_png(inst: np.ndarray) -> np.ndarray:
+    """int32 instance ids (-1 = no hit) -> uint16 with 65535 = no hit."""
+    a = np.asarray(inst)
+    if a.size and a.max() >= INSTANCE_NONE_PNG:
+        raise RenderError(f"instance id {int(a.max())} does not fit a uint16 PNG (max {INSTANCE_NONE_PNG - 1})")
+    return np.where(a < 0, INSTANCE_NONE_PNG, a).astype(np.uint16)
+
+
+def encode_for_png(modality: str, image: np.ndarray) -> np.ndarray:
+    if modality == "depth":
+        return depth_to_png(image)
+    if modality == "instance":
+        return instance_to_png(image)
+    if modality == "room":
+        return np.clip(image, 0, 65535).astype(np.uint16)
+    return image
+
+
+# ----------------------------------------------------------------------------------------
+# Datasets: one shard of trajectories -> images + frames.parquet
+# ----------------------------------------------------------------------------------------
+
+STEP_COLUMNS_REQUIRED = ("path_id", "step", "x", "y", "yaw", "action")
+FILE_DIRS = {"rgb": "rgb", "depth": "depth", "semantic": "semantic", "instance": "instance", "room": "room"}
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """One dataset variant (config ``datasets.<name>``)."""
+
+    name: str
+    width: int = 64
+    height: int = 64
+    fov_deg: float = 90.0
+    modalities: tuple[str, ...] = ("rgb", "depth", "semantic")
+    keyframes: dict = field(default_factory=dict)
+    png_compression: int = 1
+
+    @staticmethod
+    def from_config(name: str, cfg: dict) -> "DatasetSpec":
+        where = f"datasets.{name}"
+        if not isinstance(cfg, dict):
+            raise RenderError(f"{where}: expected a mapping with width, height, fov_deg, modalities, keyframes")
+        known = {"width", "height", "fov_deg", "modalities", "keyframes", "png_compression"}
+        unknown = set(cfg) - known
+        if unknown:
+            raise RenderError(f"{where}: unknown key(s) {sorted(unknown)}; expected {sorted(known)}")
+        mods = tuple(cfg.get("modalities", ("rgb", "depth", "semantic")))
+        bad = [m for m in mods if m not in MODALITIES]
+        if bad or not mods or len(set(mods)) != len(mods):
+            raise RenderError(f"{where}.modalities = {list(mods)}: expected distinct names from {list(MODALITIES)}")
+        pc = cfg.get("png_compression", 1)
+        if not (isinstance(pc, int) and 0 <= pc <= 9):
+            raise RenderError(f"{where}.png_compression = {pc!r}: expected an integer 0..9 (zlib level)")
+        from .keyframes import KeyframeSpec
+
+        KeyframeSpec.from_config(cfg.get("keyframes"), where + ".keyframes")
+        spec = DatasetSpec(
+            name=name,
+            width=cfg.get("width", 64),
+            height=cfg.get("height", 64),
+            fov_deg=cfg.get("fov_deg", 90.0),
+            modalities=mods,
+            keyframes=dict(cfg.get("keyframes") or {}),
+            png_compression=pc,
+        )
+        CameraSpec(spec.width, spec.height, spec.fov_deg, 0.0).validate(where)
+        return spec
+
+    def camera(self, camera_height: float) -> CameraSpec:
+        return CameraSpec(int(self.width), int(self.height), float(self.fov_deg), float(camera_height))
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "width": int(self.width),
+            "height": int(self.height),
+            "fov_deg": float(self.fov_deg),
+            "modalities": list(self.modalities),
+            "keyframes": dict(self.keyframes),
+            "png_compression": int(self.png_compression),
+        }
+
+
+def frame_file(modality: str, path_id: int, step: int) -> str:
+    """File of one frame, relative to the shard directory."""
+    return f"{FILE_DIRS[modality]}/{int(path_id):05d}_{int(step):04d}.png"
+
+
+def load_steps(steps_path) -> "pd.DataFrame":  # noqa: F821
+    """Read a trajectories shard, check its columns, sort by (path_id, step), add prev_action."""
+    import pandas as pd
+
+    from pathlib import Path
+
+    steps_path = Path(steps_path)
+    if not steps_path.is_file():
+        raise FileNotFoundError(f"{steps_path}: trajectory shard missing (run the trajectories stage first)")
+    df = pd.read_parquet(steps_path)
+    missing = [c for c in STEP_COLUMNS_REQUIRED if c not in df.columns]
+    if missing:
+        raise RenderError(
+            f"{steps_path}: column(s) {missing} missing; a trajectory shard needs {list(STEP_COLUMNS_REQUIRED)} "
+            "(plus optional room, room_name, behavior, goal_x, goal_y)"
+        )
+    df = df.sort_values(["path_id", "step"], kind="stable").reset_index(drop=True)
+    for c in ("x", "y", "yaw"):
+        if not np.isfinite(df[c].to_numpy(np.float64)).all():
+            bad = int(np.flatnonzero(~np.isfinite(df[c].to_numpy(np.float64)))[0])
+            raise RenderError(
+                f"{steps_path}: non-finite {c} at path_id {int(df.path_id[bad])} step {int(df.step[bad])}"
+            )
+    pid = df["path_id"].to_numpy()
+    act = df["action"].to_numpy().astype(np.int16)
+    prev = np.empty_like(act)
+    prev[0:1] = -1
+    prev[1:] = act[:-1]
+    first = np.ones(len(df), bool)
+    first[1:] = pid[1:] != pid[:-1]
+    prev[first] = -1
+    df["prev_action"] = prev.astype(np.int8)
+    if "goal_x" not in df.columns or "goal_y" not in df.columns:
+        last = df.groupby("path_id", sort=False)[["x", "y"]].transform("last")
+        df["goal_x"] = last["x"].to_numpy()
+        df["goal_y"] = last["y"].to_numpy()
+    if "room" not in df.columns:
+        df["room"] = np.int32(0)
+    if "room_name" not in df.columns:
+        df["room_name"] = ""
+    if "behavior" not in df.columns:
+        df["behavior"] = ""
+    return df
+
+
+def keyframe_mask(df, spec) -> np.ndarray:
+    """Keyframe mask over a sorted steps table (all paths)."""
+    from .keyframes import select_keyframes
+
+    keep = np.zeros(len(df), bool)
+    pid = df["path_id"].to_numpy()
+    bounds = np.flatnonzero(np.r_[True, pid[1:] != pid[:-1], True])
+    has_beh = "behavior" in df.columns and (df["behavior"].astype(str) != "").any()
+    x, y, yaw, act = (df[c].to_numpy() for c in ("x", "y", "yaw", "action"))
+    beh = df["behavior"].astype(str).to_numpy() if has_beh else None
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        keep[a:b] = select_keyframes(x[a:b], y[a:b], yaw[a:b], act[a:b], spec, None if beh is None else beh[a:b])
+    return keep
+
+
+class _Progress:
+    def __init__(self, total: int, log, label: str, every_s: float = 10.0) -> None:
+        import sys
+        import time
+
+        self.total, self.log, self.label, self.every_s = total, log, label, every_s
+        self.t0 = self.last = time.perf_counter()
+        self.done = 0
+        self._time = time.perf_counter
+        self.bar = None
+        if sys.stderr.isatty():
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, desc=label, unit="frame")
+            except Exception:  # pragma: no cover
+                self.bar = None
+
+    def update(self, k: int) -> None:
+        self.done += k
+        if self.bar is not None:
+            self.bar.update(k)
+        now = self._time()
+        if self.log is not None and now - self.last >= self.every_s:
+            self.last = now
+            self.log.info("%s: %d/%d frames, %.1f frames/s", self.label, self.done, self.total, self.fps())
+
+    def fps(self) -> float:
+        dt = self._time() - self.t0
+        return self.done / dt if dt > 0 else float("nan")
+
+    def close(self) -> float:
+        if self.bar is not None:
+            self.bar.close()
+        return self._time() - self.t0
+
+
+def render_shard(
+    steps_path,
+    mesh_ply,
+    mesh_labels,
+    floorplan_dir,
+    out_dir,
+    dataset: DatasetSpec,
+    camera_height: float = 0.8,
+    nthreads: int = 1,
+    area: str | None = None,
+    shard: str | None = None,
+    log=None,
+    mesh: LabelledMesh | None = None,
+    frames_name: str = "frames.parquet",
+) -> dict:
+    """Render the keyframes of one trajectory shard into ``out_dir`` (images, then frames.parquet).
+
+    ``floorplan_dir`` gives the floor height (``FloorPlan.meta['floor_z']``); the camera is
+    ``camera_height`` above it. Returns a summary (frames, seconds, frames per second).
+    """
+    import shutil
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    import pyarrow as pa
+
+    from .floorplan import FloorPlan
+    from .io import sha256_file, sha256_files, versions, write_parquet_atomic, write_png_atomic
+    from .keyframes import KeyframeSpec
+    from .mesh import load_mesh
+
+    steps_path, out_dir = Path(steps_path), Path(out_dir)
+    area = area or steps_path.parent.name
+    shard = shard or steps_path.stem
+    kspec = KeyframeSpec.from_config(dataset.keyframes, f"datasets.{dataset.name}.keyframes")
+    plan = FloorPlan.load(floorplan_dir)
+    if "floor_z" not in plan.meta:
+        raise RenderError(f"{floorplan_dir}/floorplan.yaml: key indoornav.floor_z missing (rebuild the floor plan)")
+    floor_z = float(plan.meta["floor_z"])
+    if mesh is None:
+        mesh = load_mesh(mesh_ply, mesh_labels)
+    cam = dataset.camera(camera_height)
+    renderer = Renderer(mesh, cam, nthreads=nthreads, floor_z=floor_z)
+
+    df = load_steps(steps_path)
+    keep = keyframe_mask(df, kspec) if len(df) else np.zeros(0, bool)
+    fr = df.loc[keep].reset_index(drop=True)
+    n = len(fr)
+    poses = fr[["x", "y", "yaw"]].to_numpy(np.float64)
+    Rt = renderer.extrinsics(poses) if n else np.zeros((0, 3, 4))
+    files = {m: [frame_file(m, p, s) for p, s in zip(fr["path_id"], fr["step"])] for m in dataset.modalities}
+
+    # Fresh image folders: stale frames of an earlier configuration must not linger.
+    if out_dir.exists():
+        for d in FILE_DIRS.values():
+            shutil.rmtree(out_dir / d, ignore_errors=True)
+    for m in dataset.modalities:
+        (out_dir / FILE_DIRS[m]).mkdir(parents=True, exist_ok=True)
+
+    label = f"render {dataset.name}/{area}/{shard}"
+    if log is not None:
+        log.info("%s: %d keyframes of %d steps (%d paths), %dx%d, modalities %s, nthreads %d",
+                 label, n, len(df), df["path_id"].nunique() if len(df) else 0, cam.width, cam.height,
+                 ",".join(dataset.modalities), nthreads)
+    prog = _Progress(n, log, label)
+    level = int(dataset.png_compression)
+
+    def write(path, img):
+        write_png_atomic(path, img, compression=level)
+
+    per = max(1, (1 << 20) // (cam.width * cam.height))
+    pool = ThreadPoolExecutor(max_workers=max(1, int(nthreads)))
+    pending: list = []
+    try:
+        for a in range(0, n, per):
+            b = min(n, a + per)
+            views = renderer.render(poses[a:b], dataset.modalities)
+            batch = []
+            for m in dataset.modalities:
+                enc = encode_for_png(m, views[m])
+                for i in range(b - a):
+                    batch.append(pool.submit(write, out_dir / files[m][a + i], enc[i]))
+            pending.append((b - a, batch))
+            while len(pending) > 1:
+                k, futs = pending.pop(0)
+                for f in futs:
+                    f.result()
+                prog.update(k)
+        for k, futs in pending:
+            for f in futs:
+                f.result()
+            prog.update(k)
+    finally:
+        pool.shutdown(wait=True)
+    seconds = prog.close()
+
+    cols = {
+        "area": pa.array([area] * n, pa.string()),
+        "shard": pa.array([str(shard)] * n, pa.string()),
+        "path_id": pa.array(fr["path_id"].to_numpy().astype(np.int32)),
+        "step": pa.array(fr["step"].to_numpy().astype(np.int32)),
+        "x": pa.array(poses[:, 0]),
+        "y": pa.array(poses[:, 1]),
+        "yaw": pa.array(poses[:, 2]),
+        "camera_z": pa.array(np.full(n, renderer.camera_z)),
+        "action": pa.array(fr["action"].to_numpy().astype(np.int8)),
+        "prev_action": pa.array(fr["prev_action"].to_numpy().astype(np.int8)),
+        "behavior": pa.array(fr["behavior"].astype(str).tolist(), pa.string()),
+        "room": pa.array(fr["room"].to_numpy().astype(np.int32)),
+        "room_name": pa.array(fr["room_name"].astype(str).tolist(), pa.string()),
+        "goal_x": pa.array(fr["goal_x"].to_numpy(np.float64)),
+        "goal_y": pa.array(fr["goal_y"].to_numpy(np.float64)),
+    }
+    for m in dataset.modalities:
+        cols[f"{m}_file"] = pa.array(files[m], pa.string())
+    for k in ("fx", "fy", "cx", "cy"):
+        cols[k] = pa.array(np.full(n, getattr(cam, k)))
+    cols["world_to_camera"] = pa.array(list(Rt.reshape(n, 12)), pa.list_(pa.float64(), 12))
+    table = pa.table(cols)
+    meta = {
+        "dataset": dataset.to_dict(),
+        "camera": {"width": cam.width, "height": cam.height, "fov_deg": cam.fov_deg, "camera_height": cam.height_m,
+                   "floor_z": floor_z, "camera_z": renderer.camera_z,
+                   "K": cam.K().tolist(), "convention": "OpenCV: x right, y down, z forward; p_cam = R p_world + t; "
+                   "world_to_camera = [R|t] row-major; integer pixel coords at pixel centres"},
+        "png": {"depth": "uint16 mm, 0 = no hit", "semantic": "uint8 class id, 255 = no hit",
+                "instance": "uint16, 65535 = no hit", "room": "uint16 room id, 0 = none"},
+        "area": area,
+        "shard": str(shard),
+        "mesh_sha256": sha256_files([mesh_ply, mesh_labels]) if mesh_ply is not None else None,
+        "steps_sha256": sha256_file(steps_path),
+        "n_steps": int(len(df)),
+        "n_frames": int(n),
+        "versions": versions(),
+    }
+    write_parquet_atomic(table, out_dir / frames_name, metadata=meta)
+    fps = n / seconds if seconds > 0 else float("nan")
+    if log is not None:
+        log.info("%s: done, %d frames in %.2f s, %.1f frames/s", label, n, seconds, fps)
+    return {"frames": n, "steps": int(len(df)), "seconds": seconds, "fps": fps}
