@@ -150,16 +150,17 @@ def sha256_files(paths) -> str:
 
 
 def versions() -> dict[str, str]:
-    """Versions of Python and the libraries that shape the outputs."""
-    out = {"python": sys.version.split()[0], "platform": platform.platform(terse=True)}
+    """Versions of Python and the libraries that shape the outputs (read from package metadata,
+    without importing the heavy libraries)."""
+    from importlib import metadata
+
     from indoornav import __version__
 
-    out["indoornav"] = __version__
-    for name in ("numpy", "pandas", "pyarrow", "open3d", "cv2", "torch", "ompl"):
+    out = {"python": sys.version.split()[0], "platform": platform.platform(terse=True), "indoornav": __version__}
+    for dist in ("numpy", "pandas", "pyarrow", "open3d", "opencv-python-headless", "torch", "ompl"):
         try:
-            mod = __import__(name)
-            out[name] = str(getattr(mod, "__version__", "unknown"))
-        except Exception:  # pragma: no cover - optional at import time
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
             continue
     return out
 
