@@ -409,3 +409,22 @@ def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | No
 
 def save_preview(plan: FloorPlan, path: str | os.PathLike, scale: int = 2, paths=None) -> None:
     write_png_atomic(path, render_preview(plan, scale=scale, paths=paths))
+
+
+def make_floorplan(points, rooms_csv, out_dir, params: dict, robot_height: float, preview=None, preview_scale: int = 2) -> FloorPlan:
+    """Stage entry point: build, save (floorplan.png/.yaml, rooms.png, doors.png) and preview."""
+    import logging
+
+    cfg = dict(params)
+    scale = int(cfg.pop("preview_scale", preview_scale))
+    cfg["ignored_classes"] = tuple(cfg.get("ignored_classes", DEFAULT_IGNORED_CLASSES))
+    p = FloorPlanParams(robot_height=float(robot_height), **cfg)
+    plan = build_floorplan(points, rooms_csv, p)
+    plan.save(out_dir)
+    if preview:
+        save_preview(plan, preview, scale=scale)
+    logging.getLogger(__name__).info(
+        "floor plan %dx%d at %.3f m, floor z %.3f, %.1f m^2 free",
+        plan.height, plan.width, plan.resolution, plan.meta["floor_z"], plan.free.sum() * plan.resolution**2,
+    )
+    return plan

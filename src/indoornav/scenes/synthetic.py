@@ -17,7 +17,7 @@ Outputs (see :func:`write_area`):
   ``<roomType>_<i>.txt``, lines ``x y z r g b`` (3-decimal metres, integer colours), points
   sampled on the surfaces on a jittered grid at ``density`` points per square metre with
   Gaussian noise along the normal;
-* ``area_k/3d/semantic.obj`` + ``semantic.mtl``: the same geometry as triangles, y-up as the
+* ``Area_k/3d/semantic.obj`` + ``semantic.mtl`` (under the mesh root): the same geometry as triangles, y-up as the
   real 2D-3D-S stores it, face materials named ``class_instance_roomType_roomNum_areaNum``;
 * ``Area_k/ground_truth.json``: boxes, rooms and doors.
 """
@@ -1057,7 +1057,9 @@ def write_area(area: SyntheticArea, s3dis_root: str | os.PathLike, mesh_root: st
         from .stanford2d3ds import write_semantic_obj
 
         mesh, names = area_mesh(area)
-        obj = Path(mesh_root) / f"area_{area.number}" / "3d" / "semantic.obj"
+        # 2D-3D-S names the folder area_N; we keep the area's own name so that the workflow's
+        # paths carry one wildcard (the OBJ reader accepts both).
+        obj = Path(mesh_root) / area.name / "3d" / "semantic.obj"
         write_semantic_obj(mesh, names, obj)
     write_json_atomic(root / "ground_truth.json", area.to_json())
     return {"area": area.name, "n_points": n_points, "n_rooms": len(area.rooms), "n_boxes": len(area.boxes)}
@@ -1085,3 +1087,48 @@ def load_ground_truth(path: str | os.PathLike) -> SyntheticArea:
         seed=d["seed"],
         params=params,
     )
+
+
+# ----------------------------------------------------------------------------------------
+# Stage entry points (called by workflow/scripts)
+# ----------------------------------------------------------------------------------------
+
+
+def synthesize(area: str, seed: int, params: dict | None, s3dis_root, mesh_root) -> dict[str, Any]:
+    """Generate and write one synthetic area (points, mesh, ground truth)."""
+    import logging
+
+    log = logging.getLogger(__name__)
+    p = SyntheticParams.from_config(params)
+    a = generate_area(area, seed=seed, params=p)
+    x0, x1, y0, y1 = a.bounds()
+    log.info("%s: %.1f x %.1f m, %d rooms, %d doors, %d boxes", area, x1 - x0, y1 - y0, len(a.rooms), len(a.doors), len(a.boxes))
+    info = write_area(a, s3dis_root, mesh_root, seed=seed)
+    log.info("%s: wrote %d points", area, info["n_points"])
+    return info
+
+
+def check_floorplan(floorplan_yaml, truth_json, out_json) -> dict[str, Any]:
+    """IoU of a floor plan's free space against the synthetic ground truth, written as JSON."""
+    from ..floorplan import FloorPlan, free_space_iou
+
+    plan = FloorPlan.load(floorplan_yaml)
+    area = load_ground_truth(truth_json)
+    meta = plan.meta
+    gt = ground_truth_free(
+        area, plan.origin, plan.shape, plan.resolution, float(meta["robot_height"]),
+        float(meta["floor_epsilon"]), tuple(meta["ignored_classes"]),
+    )
+    res = {
+        "area": area.name,
+        "resolution": plan.resolution,
+        "iou": free_space_iou(plan.free, gt),
+        "free_cells": int(plan.free.sum()),
+        "true_free_cells": int(gt.sum()),
+        "false_free": int((plan.free & ~gt).sum()),
+        "false_busy": int((gt & ~plan.free).sum()),
+        "floor_z_estimated": float(meta["floor_z"]),
+        "floor_z_true": area.floor_z,
+    }
+    write_json_atomic(out_json, res)
+    return res

@@ -1,0 +1,27 @@
+# The default run: three synthetic office floors, sized for a laptop (2 cores).
+# Every key and its default: config/README.md. Unknown keys are rejected.
+seed: 42
+areas: [Area_1, Area_2, Area_3]
+
+scenes:
+  source: synthetic
+  root: resources/synthetic
+  synthetic:
+    density: 2000 # points per m^2 of surface, as a dense scan
+    noise: 0.002
+
+robot:
+  radius: 0.18
+  height: 1.0
+  camera_height: 0.8
+
+floorplan:
+  resolution: 0.05
+  floor_epsilon: 0.08
+  min_points: 3
+  ignored_classes: [ceiling, floor, beam]
+
+actions:
+  forward_step: 0.25
+  turn_angle_deg: 10.0
+  success_distance: 0.2

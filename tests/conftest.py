@@ -1,0 +1,39 @@
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+# Keep BLAS / torch from oversubscribing the 2 cores when tests run side by side.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return ROOT
+
+
+SMALL_SYNTHETIC = {
+    "width_range": [14.0, 16.0],
+    "depth_range": [11.0, 13.0],
+    "density": 1200.0,
+    "noise": 0.002,
+}
+
+
+@pytest.fixture(scope="session")
+def small_area_files(tmp_path_factory):
+    """One small synthetic area written in the S3DIS layout, ingested, with its floor plan."""
+    from indoornav.floorplan import FloorPlanParams, build_floorplan
+    from indoornav.scenes.s3dis import ingest_area
+    from indoornav.scenes.synthetic import SyntheticParams, generate_area, write_area
+
+    d = tmp_path_factory.mktemp("small_area")
+    area = generate_area("Area_7", seed=3, params=SyntheticParams.from_config(SMALL_SYNTHETIC))
+    write_area(area, d / "s3dis", None, seed=3)
+    ingest_area(d / "s3dis" / "Area_7", d / "points.parquet", d / "rooms.csv")
+    params = FloorPlanParams()
+    plan = build_floorplan(d / "points.parquet", d / "rooms.csv", params)
+    return {"dir": d, "area": area, "plan": plan, "params": params}

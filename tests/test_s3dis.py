@@ -1,0 +1,139 @@
+"""S3DIS ingest: round trip against the generator, the known defects, and clear errors."""
+
+import logging
+
+import numpy as np
+import pyarrow.parquet as pq
+import pandas as pd
+import pytest
+
+from indoornav.classes import CLASS_ID, room_ids
+from indoornav.scenes.s3dis import IngestError, ingest_area
+from indoornav.scenes.synthetic import sample_room_points
+
+
+def test_round_trip_against_generator(small_area_files):
+    """Generate, parse, and get the same points back (3-decimal rounding), with classes, instances and rooms."""
+    d, area = small_area_files["dir"], small_area_files["area"]
+    t = pq.read_table(d / "points.parquet").to_pandas()
+    rooms = pd.read_csv(d / "rooms.csv")
+    ids = room_ids(area.room_names())
+    assert dict(zip(rooms.name, rooms.id)) == ids
+    total = 0
+    for room in area.rooms:
+        objs = sample_room_points(area, room.name, seed=3)
+        got = t[t.room == ids[room.name]]
+        # One instance id per annotation file, unique in the area.
+        assert got.instance.nunique() == len(objs)
+        for key, chunks in objs.items():
+            cls_name, j = key.rsplit("_", 1)
+            xyz = np.concatenate([c[0] for c in chunks])
+            rgb = np.concatenate([c[1] for c in chunks])
+            sel = got[got.cls == CLASS_ID[cls_name]]
+            # Find this instance's rows: same count and coordinates to the millimetre.
+            cand = [g for _, g in sel.groupby("instance") if len(g) == len(xyz)]
+            ok = False
+            for g in cand:
+                if np.allclose(g[["x", "y", "z"]].to_numpy(np.float64), np.round(xyz, 3), atol=6e-4) and \
+                        np.array_equal(g[["r", "g", "b"]].to_numpy(), rgb):
+                    ok = True
+                    break
+            assert ok, (room.name, key)
+            total += len(xyz)
+    assert total == len(t)
+    assert t.x.dtype == np.float32 and t.r.dtype == np.uint8
+
+
+def _room(root, area="Area_5", room="hallway_6", files=None):
+    ann = root / area / room / "Annotations"
+    ann.mkdir(parents=True, exist_ok=True)
+    for name, data in (files or {}).items():
+        (ann / name).write_bytes(data)
+    return root / area
+
+
+GOOD = b"1.000 2.000 0.010 10 20 30\n1.500 2.500 0.020 11 21 31\n"
+
+
+def test_known_defects_survive_with_warnings(tmp_path):
+    lines = [b"%d.000 1.000 2.900 185 187 190" % i for i in range(300)]
+    lines[179] = b"179.000 1.000 2.900 185\x00187 190"  # the NUL byte of Area_5/hallway_6 ceiling_1.txt
+    area = _room(tmp_path, files={
+        "ceiling_1.txt": b"\n".join(lines) + b"\n",
+        "floor_1.txt": GOOD,
+        "wall_3.txt": GOOD,
+        "wall_3 (1).txt": GOOD,  # byte-identical duplicate
+        "stairs_1.txt": GOOD,
+        ".DS_Store": b"\x00\x01junk",
+        "Icon\r": b"",
+    })
+    (area / ".DS_Store").write_bytes(b"junk")
+    warnings = []
+    info = ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    text = "\n".join(warnings)
+    assert "ceiling_1.txt:180" in text and "NUL" in text
+    assert "wall_3 (1).txt" in text and "duplicate" in text
+    assert ".DS_Store" in text and "stairs" in text
+    t = pq.read_table(tmp_path / "p.parquet").to_pandas()
+    assert info["n_points"] == 300 + 2 + 2 + 2
+    assert (t.cls == CLASS_ID["clutter"]).sum() == 2
+    row = t[(t.cls == CLASS_ID["ceiling"]) & (t.x == 179.0)]
+    assert len(row) == 1 and int(row.g.iloc[0]) == 187
+
+
+def test_different_duplicate_is_kept(tmp_path):
+    area = _room(tmp_path, files={"floor_1.txt": GOOD, "wall_3.txt": GOOD, "wall_3 (1).txt": b"5.0 5.0 0.5 1 2 3\n"})
+    warnings = []
+    ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    t = pq.read_table(tmp_path / "p.parquet").to_pandas()
+    assert t.instance.nunique() == 3
+    assert any("different content" in w for w in warnings)
+
+
+@pytest.mark.parametrize(
+    "content,pattern",
+    [
+        (GOOD + b"1.0 2.0 0.3 1 2\n", r"floor_1.txt:3: 5 field\(s\).*expected 6"),  # truncated line
+        (GOOD + b"1.0 2.0\n", r"floor_1.txt:3: 2 field\(s\)"),
+        (b"1.0 abc 0.3 1 2 3\n", r"floor_1.txt:1: field 2 \(y\) is 'abc', not a number"),
+        (GOOD + b"nan 2.0 0.3 1 2 3\n", r"floor_1.txt:3: coordinate x is nan; expected a finite"),
+        (b"1.0 2.0 inf 1 2 3\n", r"floor_1.txt:1: coordinate z is inf"),
+        (b"1.0 2.0 0.3 1 2 300\n", r"floor_1.txt:1: colour b = '300'"),
+    ],
+)
+def test_unreadable_input_names_file_and_line(tmp_path, content, pattern):
+    area = _room(tmp_path, files={"floor_1.txt": content})
+    out = tmp_path / "p.parquet"
+    out.write_bytes(b"previous run")  # a file produced earlier must survive a failed ingest
+    with pytest.raises(IngestError, match=pattern):
+        ingest_area(area, out, tmp_path / "r.csv")
+    assert out.read_bytes() == b"previous run"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".p.parquet")]
+
+
+def test_empty_annotation_file_is_skipped_with_warning(tmp_path):
+    area = _room(tmp_path, files={"floor_1.txt": GOOD, "chair_1.txt": b""})
+    warnings = []
+    info = ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    assert info["n_points"] == 2 and any("chair_1.txt: empty" in w for w in warnings)
+
+
+def test_room_without_annotations_folder(tmp_path):
+    area = _room(tmp_path, files={"floor_1.txt": GOOD})
+    (area / "office_2").mkdir()
+    with pytest.raises(IngestError, match=r"office_2: no 'Annotations' folder"):
+        ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv")
+
+
+def test_unknown_class_clutter_or_error(tmp_path):
+    area = _room(tmp_path, files={"floor_1.txt": GOOD, "plant_1.txt": GOOD})
+    warnings = []
+    ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    assert any("unknown class 'plant' mapped to 'clutter'" in w for w in warnings)
+    with pytest.raises(IngestError, match=r"plant_1.txt: unknown class 'plant'.*scenes.unknown_classes"):
+        ingest_area(area, tmp_path / "p2.parquet", tmp_path / "r2.csv", unknown_classes="error")
+
+
+def test_missing_area_folder(tmp_path):
+    with pytest.raises(IngestError, match="area folder missing"):
+        ingest_area(tmp_path / "Area_9", tmp_path / "p.parquet", tmp_path / "r.csv")

@@ -1,0 +1,89 @@
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(workflow.basedir) / "src"))
+
+from indoornav.config import validate_config  # noqa: E402
+
+validate_config(config, where="config")
+
+AREAS = list(config["areas"])
+DATASETS = list(config["datasets"])
+MODELS = list(config["models"])
+N_SHARDS = int(config["trajectories"].get("n_shards", 2))
+SHARDS = [f"shard_{i:03d}" for i in range(N_SHARDS)]
+
+
+wildcard_constraints:
+    area="|".join(AREAS),
+    shard=r"shard_\d{3}",
+    dataset="|".join(DATASETS) if DATASETS else "NONE",
+    model="|".join(MODELS) if MODELS else "NONE",
+
+
+def area_source(area):
+    """(source, root, mesh_root) of an area: per_area overrides, else the scenes defaults."""
+    sc = config["scenes"]
+    over = sc.get("per_area", {}).get(area, {})
+    return (
+        over.get("source", sc["source"]),
+        over.get("root", sc["root"]),
+        over.get("mesh_root", sc.get("mesh_root")),
+    )
+
+
+def synthetic_areas():
+    return [a for a in AREAS if area_source(a)[0] == "synthetic"]
+
+
+def s3dis_dir(area):
+    source, root, _ = area_source(area)
+    if source == "synthetic":
+        return f"{root}/Stanford3dDataset_v1.2/{area}"
+    return f"{root}/{area}"
+
+
+def ingest_points_input(wildcards):
+    source, root, _ = area_source(wildcards.area)
+    if source == "synthetic":
+        return f"{s3dis_dir(wildcards.area)}/ground_truth.json"
+    return s3dis_dir(wildcards.area)
+
+
+def area_mesh_obj(wildcards):
+    source, root, mesh_root = area_source(wildcards.area)
+    if source == "synthetic":
+        return f"{root}/2D-3D-S/{wildcards.area}/3d/semantic.obj"
+    if not mesh_root:
+        raise ValueError(
+            f"config: area {wildcards.area} has no mesh (scenes.mesh_root or "
+            f"scenes.per_area.{wildcards.area}.mesh_root); renders need the 2D-3D-S semantic.obj"
+        )
+    num = wildcards.area.rsplit("_", 1)[-1]
+    return f"{mesh_root}/area_{num}/3d/semantic.obj"
+
+
+def floorplan_files(area):
+    d = f"results/floorplans/{area}"
+    return [f"{d}/floorplan.yaml", f"{d}/floorplan.png", f"{d}/rooms.png", f"{d}/doors.png"]
+
+
+def all_targets():
+    targets = []
+    for a in AREAS:
+        targets += floorplan_files(a) + [f"results/floorplans/{a}/preview.png"]
+    for a in synthetic_areas():
+        targets.append(f"results/floorplans/{a}/ground_truth_check.json")
+    targets += extra_targets()
+    return targets
+
+
+def extra_targets():
+    """Targets of the later stages, added by their rule files when included."""
+    out = []
+    for fn in EXTRA_TARGETS:
+        out += fn()
+    return out
+
+
+EXTRA_TARGETS = []

@@ -1,0 +1,46 @@
+rule floorplan:
+    """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
+    input:
+        points="results/scenes/{area}/points.parquet",
+        rooms="results/scenes/{area}/rooms.csv",
+    output:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        png="results/floorplans/{area}/floorplan.png",
+        rooms="results/floorplans/{area}/rooms.png",
+        doors="results/floorplans/{area}/doors.png",
+        preview=report(
+            "results/floorplans/{area}/preview.png",
+            caption="../report/floorplan.rst",
+            category="Floor plans",
+            labels={"area": "{area}"},
+        ),
+    params:
+        floorplan=config["floorplan"],
+        robot_height=config["robot"]["height"],
+    log:
+        "logs/floorplans/{area}.log",
+    benchmark:
+        "benchmarks/floorplans/{area}.tsv"
+    threads: 1
+    resources:
+        mem_mb=6000,
+        runtime=15,
+    script:
+        "../scripts/floorplan.py"
+
+
+rule floorplan_check:
+    """Synthetic areas only: the floor plan's free space against the generator's exact ground truth."""
+    input:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        truth=lambda wc: f"{s3dis_dir(wc.area)}/ground_truth.json",
+    output:
+        "results/floorplans/{area}/ground_truth_check.json",
+    log:
+        "logs/floorplans/{area}.check.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=5,
+    script:
+        "../scripts/floorplan_check.py"

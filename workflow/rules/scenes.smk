@@ -1,0 +1,62 @@
+rule synthesize:
+    """Generate a synthetic office floor in the S3DIS layout, with its 2D-3D-S mesh and ground truth."""
+    output:
+        truth=f"{config['scenes']['root']}/Stanford3dDataset_v1.2/{{area}}/ground_truth.json",
+        obj=f"{config['scenes']['root']}/2D-3D-S/{{area}}/3d/semantic.obj",
+    params:
+        seed=config["seed"],
+        synthetic=config["scenes"]["synthetic"],
+        s3dis_root=f"{config['scenes']['root']}/Stanford3dDataset_v1.2",
+        mesh_root=f"{config['scenes']['root']}/2D-3D-S",
+    log:
+        "logs/scenes/{area}.synthesize.log",
+    benchmark:
+        "benchmarks/scenes/{area}.synthesize.tsv"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    script:
+        "../scripts/synthesize.py"
+
+
+rule ingest_points:
+    """Read an S3DIS area (text points) into points.parquet and rooms.csv, streaming room by room."""
+    input:
+        ingest_points_input,
+    output:
+        points="results/scenes/{area}/points.parquet",
+        rooms="results/scenes/{area}/rooms.csv",
+    params:
+        area_dir=lambda wc: s3dis_dir(wc.area),
+        unknown_classes=config["scenes"]["unknown_classes"],
+    log:
+        "logs/scenes/{area}.ingest_points.log",
+    benchmark:
+        "benchmarks/scenes/{area}.ingest_points.tsv"
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/ingest_points.py"
+
+
+rule ingest_mesh:
+    """Parse the area's 2D-3D-S semantic.obj once (y-up to z-up) into mesh.ply + mesh_labels.parquet."""
+    input:
+        obj=area_mesh_obj,
+        rooms="results/scenes/{area}/rooms.csv",
+    output:
+        ply="results/scenes/{area}/mesh.ply",
+        labels="results/scenes/{area}/mesh_labels.parquet",
+    log:
+        "logs/scenes/{area}.ingest_mesh.log",
+    benchmark:
+        "benchmarks/scenes/{area}.ingest_mesh.tsv"
+    threads: 1
+    resources:
+        mem_mb=8000,
+        runtime=30,
+    script:
+        "../scripts/ingest_mesh.py"

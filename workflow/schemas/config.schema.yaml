@@ -1,0 +1,136 @@
+$schema: "http://json-schema.org/draft-07/schema#"
+description: >-
+  indoornav workflow configuration. Every key is documented in config/README.md; defaults
+  below are filled in at start, unknown keys are rejected with the nearest valid spelling.
+type: object
+additionalProperties: false
+properties:
+  seed:
+    type: integer
+    minimum: 0
+    default: 42
+    description: Base seed; every stage derives its own seeds from it (area, shard, ...).
+  areas:
+    type: array
+    items: {type: string, pattern: "^[A-Za-z0-9_.-]+$"}
+    minItems: 1
+    default: [Area_1, Area_2, Area_3]
+    description: Areas to process (folder names of the scene source).
+  scenes:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      source:
+        type: string
+        enum: [synthetic, s3dis]
+        default: synthetic
+        description: Scene source of every area not listed in per_area.
+      root:
+        type: string
+        default: resources/synthetic
+        description: >-
+          synthetic - where the generated S3DIS and 2D-3D-S files are written;
+          s3dis - the folder holding Area_1 ... Area_6 (raw v1.2 or Aligned_Version).
+      mesh_root:
+        type: [string, "null"]
+        default: null
+        description: >-
+          Folder holding the 2D-3D-S meshes (<mesh_root>/area_N/3d/semantic.obj) for real data;
+          null for synthetic (written beside the points).
+      unknown_classes:
+        type: string
+        enum: [clutter, error]
+        default: clutter
+        description: What an annotation file of an unknown class becomes (a warning and clutter, or an error).
+      per_area:
+        type: object
+        default: {}
+        description: Per-area overrides {area - {source, root, mesh_root}}; sources can mix in one run.
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          properties:
+            source: {type: string, enum: [synthetic, s3dis]}
+            root: {type: string}
+            mesh_root: {type: [string, "null"]}
+      synthetic:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          density: {type: number, exclusiveMinimum: 0, default: 2000, description: Points per square metre of surface.}
+          noise: {type: number, minimum: 0, default: 0.002, description: Std of the Gaussian noise along the surface normal (m).}
+          width_range: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [30.0, 60.0], description: Range of the floor's x extent (m).}
+          depth_range: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [20.0, 39.5], description: Range of the floor's y extent (m).}
+          wall_thickness: {type: number, exclusiveMinimum: 0, default: 0.15}
+          ceiling_height: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [2.8, 3.2]}
+          door_width: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [0.9, 1.2]}
+          door_height: {type: number, exclusiveMinimum: 0, default: 2.1}
+          hallway_width: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [1.8, 2.6]}
+  robot:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      radius: {type: number, exclusiveMinimum: 0, default: 0.18, description: Robot disk radius (m).}
+      height: {type: number, exclusiveMinimum: 0, default: 1.0, description: Robot height (m); the top of the obstacle band.}
+      camera_height: {type: number, exclusiveMinimum: 0, default: 0.8, description: Camera height above the floor (m).}
+  floorplan:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      resolution: {type: number, exclusiveMinimum: 0, default: 0.05, description: Metres per pixel.}
+      floor_epsilon: {type: number, exclusiveMinimum: 0, default: 0.08, description: Bottom of the obstacle band above the floor (m).}
+      min_points: {type: integer, minimum: 1, default: 3, description: Obstacle points a cell needs to be busy.}
+      margin: {type: number, minimum: 0, default: 0.5, description: Border around the area's points (m).}
+      ignored_classes:
+        type: array
+        items: {type: string, enum: [ceiling, floor, wall, beam, column, window, door, table, chair, sofa, bookcase, board, clutter]}
+        default: [ceiling, floor, beam]
+        description: Classes that never make a cell busy.
+      max_cells: {type: integer, minimum: 1, default: 200000000, description: Largest raster allowed (checked before allocating).}
+      preview_scale: {type: integer, minimum: 1, default: 2, description: Pixels per cell in preview.png.}
+  actions:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      forward_step: {type: number, exclusiveMinimum: 0, default: 0.25, description: Metres per MOVE_FORWARD.}
+      turn_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180, default: 10.0, description: Degrees per TURN_LEFT / TURN_RIGHT.}
+      success_distance: {type: number, exclusiveMinimum: 0, default: 0.2, description: STOP within this distance of the goal is a success (m).}
+  trajectories:
+    type: object
+    default: {}
+    additionalProperties: true
+  datasets:
+    type: object
+    default:
+      rgbd64: {}
+    additionalProperties:
+      type: object
+  default_datasets:
+    type: array
+    items: {type: string}
+    default: [rgbd64]
+    description: Dataset variants built by the default target (others only when asked for).
+  models:
+    type: object
+    default:
+      cnn_gru: {}
+    additionalProperties:
+      type: object
+  default_models:
+    type: array
+    items: {type: string}
+    default: [cnn_gru]
+    description: Model variants trained and evaluated by the default target.
+  learning:
+    type: object
+    default: {}
+    additionalProperties: true
+  evaluation:
+    type: object
+    default: {}
+    additionalProperties: true
