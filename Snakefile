@@ -2,7 +2,11 @@
 # from indoor 3D scans. See README.md; every config key is documented in config/README.md.
 
 
-configfile: "config/config.yaml"
+import os
+
+
+# The defaults; a --configfile given on the command line is merged on top of it.
+configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 
 
 include: "workflow/rules/common.smk"

@@ -252,7 +252,8 @@ def grid_for_bounds(xmin, xmax, ymin, ymax, params: FloorPlanParams, where: str 
             f"about {cells * 12 / 2**30:.1f} GiB while building), above floorplan.max_cells = "
             f"{params.max_cells:,}; use a coarser resolution or raise max_cells"
         )
-    return (float(ox), float(oy)), (h, w)
+    # Round away the float noise of floor()*res so the yaml shows e.g. -14.85, not -14.850000000000001.
+    return (round(float(ox), 9), round(float(oy), 9)), (h, w)
 
 
 def build_floorplan(

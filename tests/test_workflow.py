@@ -1,0 +1,38 @@
+"""The workflow as users drive it: dry-run DAGs through snakemake's API and a tiny real run."""
+
+import json
+
+import pytest
+
+from workflow_utils import TINY, planned_jobs, run_workflow, write_config
+
+STAGE_RULES = {"synthesize", "ingest_points", "floorplan", "floorplan_check", "all"}
+
+
+def test_dry_run_of_default_config_lists_the_stages(tmp_path, repo_root):
+    cfg = write_config(tmp_path / "c.yaml", {})
+    jobs = planned_jobs(tmp_path, cfg)
+    rules = {r for r, _ in jobs}
+    assert STAGE_RULES <= rules
+    per_area = [w["area"] for r, w in jobs if r == "floorplan"]
+    assert sorted(per_area) == ["Area_1", "Area_2", "Area_3"]
+
+
+def test_config_typo_is_rejected_with_suggestion(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", {"floorplan": {"resolutoin": 0.05}})
+    res = run_workflow(tmp_path, cfg, "-n")
+    assert res.returncode != 0
+    assert "unknown config key 'floorplan.resolutoin'; did you mean 'floorplan.resolution'?" in res.stdout + res.stderr
+
+
+@pytest.mark.slow
+def test_tiny_end_to_end_run_then_nothing_to_do(tmp_path):
+    cfg = write_config(tmp_path / "tiny.yaml", TINY)
+    res = run_workflow(tmp_path, cfg)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for area in TINY["areas"]:
+        check = json.loads((tmp_path / f"results/floorplans/{area}/ground_truth_check.json").read_text())
+        assert check["iou"] >= 0.95
+        assert (tmp_path / f"logs/floorplans/{area}.log").stat().st_size > 0
+    # A rerun with nothing changed plans no job.
+    assert planned_jobs(tmp_path, cfg) == []

@@ -1,0 +1,55 @@
+"""Helpers for the workflow tests: dry runs through snakemake's Python API, and real runs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SNAKEMAKE = str(Path(sys.executable).parent / "snakemake")
+
+TINY = {
+    "seed": 7,
+    "areas": ["Area_1", "Area_2"],
+    "scenes": {"synthetic": {"width_range": [13.0, 14.0], "depth_range": [10.0, 11.0], "density": 900}},
+}
+
+
+def write_config(path: Path, cfg: dict) -> Path:
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def planned_jobs(workdir: Path, configfile: Path, targets: list[str] | None = None) -> list[tuple[str, dict]]:
+    """(rule, wildcards) of every job a dry run plans, via snakemake's Python API."""
+    from snakemake.api import ConfigSettings, DAGSettings, OutputSettings, ResourceSettings, SnakemakeApi, StorageSettings
+    from snakemake.settings.enums import Quietness
+
+    cwd = os.getcwd()
+    try:
+        with SnakemakeApi(OutputSettings(quiet={Quietness.ALL})) as api:
+            wf = api.workflow(
+                snakefile=ROOT / "Snakefile",
+                workdir=Path(workdir),
+                config_settings=ConfigSettings(configfiles=[Path(configfile).resolve()]),
+                resource_settings=ResourceSettings(cores=2),
+                storage_settings=StorageSettings(),
+            )
+            dag_api = wf.dag(DAGSettings(targets=set(targets or [])))
+            dag_api.execute_workflow(executor="dryrun")
+            dag = dag_api.workflow_api._workflow.dag
+            jobs = [(j.rule.name, dict(j.wildcards_dict)) for j in dag.jobs if dag.needrun(j)]
+    finally:
+        os.chdir(cwd)
+    return sorted(jobs, key=lambda j: (j[0], sorted(j[1].items())))
+
+
+def run_workflow(workdir: Path, configfile: Path, *extra: str, timeout: int = 900) -> subprocess.CompletedProcess:
+    cmd = [SNAKEMAKE, "-s", str(ROOT / "Snakefile"), "-d", str(workdir), "--configfile", str(configfile),
+           "--cores", "2", *extra]
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
