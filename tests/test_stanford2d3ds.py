@@ -275,11 +275,12 @@ def test_mesh_floorplan_matches_synthetic_truth(tmp_path):
     from indoornav.floorplan import FloorPlanParams, build_floorplan, free_space_iou
     from indoornav.scenes.stanford2d3ds import write_points
 
-    area = synth.generate_area("Area_1", seed=0)
+    area = synth.generate_area("Area_1", seed=0, params=synth.SyntheticParams(width_range=(14.0, 16.0), depth_range=(10.0, 12.0)))
     mesh, names = synth.area_mesh(area)
     obj, _ = write_semantic_obj(mesh, names, tmp_path / "area_1" / "3d" / "semantic.obj")
     back, rooms = read_semantic_obj(obj)
-    pts = sample_mesh_points(back, 2500.0, seed=0)
+    pts = sample_mesh_points(back, 2500.0, seed=0, exclude_classes=("ceiling",))
+    assert CLASS_ID["ceiling"] not in set(pts.column("cls").to_numpy().tolist())
     write_points(pts, tmp_path / "points.parquet", seed=0)
     params = FloorPlanParams()
     plan = build_floorplan(tmp_path / "points.parquet", None, params)

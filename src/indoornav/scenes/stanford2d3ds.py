@@ -668,13 +668,20 @@ def face_areas(mesh: LabelledMesh) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
 
 
-def sample_mesh_points(mesh: LabelledMesh, density_per_m2: float, seed: int, batch: int = 1_000_000):
+def sample_mesh_points(
+    mesh: LabelledMesh,
+    density_per_m2: float,
+    seed: int,
+    exclude_classes: Sequence[str] = (),
+    batch: int = 1_000_000,
+):
     """Points on the surface, ``density_per_m2`` per square metre on average, as a point table.
 
     Face counts are stratified (``floor(area * density + u)``, u uniform per face) so large
     faces get their share exactly; positions are uniform within each face. Labels (cls,
     instance, room) come from the face, colours are interpolated from the vertices. Returns a
     pyarrow Table with the points.parquet columns; the same seed gives the same points.
+    Faces of ``exclude_classes`` (e.g. ``("ceiling",)``, which a floor plan ignores) get none.
     """
     import pyarrow as pa
 
@@ -683,6 +690,11 @@ def sample_mesh_points(mesh: LabelledMesh, density_per_m2: float, seed: int, bat
     rng = np.random.default_rng(seed)
     area = face_areas(mesh)
     counts = np.floor(area * density_per_m2 + rng.random(len(area))).astype(np.int64)
+    if exclude_classes:
+        unknown = [c for c in exclude_classes if c not in CLASS_ID]
+        if unknown:
+            raise ValueError(f"exclude_classes: unknown classes {unknown}; known: {', '.join(CLASSES)}")
+        counts[np.isin(mesh.face_cls, [CLASS_ID[c] for c in exclude_classes])] = 0
     total = int(counts.sum())
     v = mesh.vertices.astype(np.float64)
     col = mesh.vertex_colors.astype(np.float64)
