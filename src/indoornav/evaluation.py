@@ -929,3 +929,27 @@ def samples_to_frames(samples: dict, area: str, tag: str):
         depth=samples.get("depth"),
         rgb=samples.get("rgb"),
     )
+
+
+def two_room_plan(resolution: float = 0.05, width: float = 8.0, height: float = 6.0, door: tuple[float, float] = (2.4, 3.6)) -> FloorPlan:
+    """A hand-built map for tests and demos: two rooms (office_1 west, office_2 east) split by a
+    0.2 m wall at x = width / 2 with a doorway at y in ``door``; 0.2 m outer walls."""
+    W, H = int(round(width / resolution)), int(round(height / resolution))
+    plan = FloorPlan(free=np.ones((H, W), bool), resolution=resolution, origin=(0.0, 0.0))
+    xs, ys = plan.pixel_to_world(*np.mgrid[0:H, 0:W])
+    outer = (xs < 0.2) | (xs > width - 0.2) | (ys < 0.2) | (ys > height - 0.2)
+    in_wall = np.abs(xs - width / 2) < 0.1
+    opening = (ys > door[0]) & (ys < door[1])
+    plan.free = ~outer & ~(in_wall & ~opening)
+    plan.doors = in_wall & opening & ~outer
+    plan.rooms = np.where(plan.free, np.where(xs < width / 2, 1, 2), 0).astype(np.uint16)
+    plan.room_names = {1: "office_1", 2: "office_2"}
+    plan.meta = {"floor_z": 0.0}
+    return plan
+
+
+def expert_frames(world: World, renderer, n_episodes: int, seed: int, modalities=("depth",), max_steps: int = 300):
+    """Expert demonstrations collected in the simulator (for tests and DAgger's seed data)."""
+    eps = world.sample_episodes(n_episodes, derive_seed(seed, "expert_frames", world.area))
+    ro = simulate(world, eps, ExpertPolicyAdapter(), seed, renderer, max_steps, label_expert=True, beta=1.0, record_modalities=modalities)
+    return samples_to_frames(ro.samples, world.area or "area", "expert"), ro

@@ -82,6 +82,8 @@ def model_config(cfg: dict | None, where: str = "models.<name>") -> dict[str, An
     if not mods or any(m not in MODALITIES for m in mods):
         raise LearningError(f"{where}.modalities = {out['modalities']!r}: expected a non-empty list of {MODALITIES}")
     out["modalities"] = [m for m in MODALITIES if m in mods]  # canonical order: depth then rgb
+    if out.get("input_hw") is not None:
+        out["input_hw"] = [int(v) for v in out["input_hw"]]
     ch = out["encoder_channels"]
     if not isinstance(ch, (list, tuple)) or not ch or any(int(c) < 1 for c in ch):
         raise LearningError(f"{where}.encoder_channels = {ch!r}: expected a list of positive ints, e.g. [32, 64, 64]")
@@ -343,11 +345,16 @@ def FrameDataset(data: FrameArrays, mcfg: dict, indices=None):
 # ----------------------------------------------------------------------------------------
 
 
-def build_model(mcfg: dict):
+def build_model(mcfg: dict, input_hw: tuple[int, int] | None = None):
+    """The policy network; ``input_hw`` (image height, width) defaults to ``mcfg["input_hw"]``."""
     import torch
     from torch import nn
 
     mcfg = model_config(mcfg)
+    hw = input_hw or mcfg.get("input_hw")
+    if hw is None:
+        raise LearningError("build_model needs the image size (input_hw), e.g. (64, 64)")
+    fh, fw = int(hw[0]), int(hw[1])
     in_ch = (1 if "depth" in mcfg["modalities"] else 0) + (3 if "rgb" in mcfg["modalities"] else 0)
 
     class NavPolicy(nn.Module):
@@ -359,10 +366,19 @@ def build_model(mcfg: dict):
                 ks = 5 if k == 0 else 3
                 layers += [nn.Conv2d(c, co, ks, stride=2, padding=ks // 2), nn.ReLU(inplace=True)]
                 c = co
-            layers += [nn.AdaptiveAvgPool2d((4, 4)), nn.Flatten()]
+            oh, ow = fh, fw
+            for k in range(len(mcfg["encoder_channels"])):
+                ks = 5 if k == 0 else 3
+                oh, ow = (oh + 2 * (ks // 2) - ks) // 2 + 1, (ow + 2 * (ks // 2) - ks) // 2 + 1
+            # pool down to at most 4 x 4 cells (a fixed window: cheaper than adaptive pooling)
+            ph, pw = max(1, oh // 4), max(1, ow // 4)
+            if ph > 1 or pw > 1:
+                layers.append(nn.AvgPool2d((ph, pw)))
+                oh, ow = oh // ph, ow // pw
+            layers.append(nn.Flatten())
             self.encoder = nn.Sequential(*layers)
             h = mcfg["hidden"]
-            self.img_fc = nn.Sequential(nn.Linear(c * 16, h), nn.ReLU(inplace=True))
+            self.img_fc = nn.Sequential(nn.Linear(c * oh * ow, h), nn.ReLU(inplace=True))
             self.goal_fc = nn.Sequential(nn.Linear(3, 32), nn.ReLU(inplace=True))
             self.prev_emb = nn.Embedding(N_ACTIONS + 1, 16)
             self.core = nn.Sequential(nn.Linear(h + 48, h), nn.ReLU(inplace=True), nn.Linear(h, h), nn.ReLU(inplace=True))
@@ -507,6 +523,8 @@ def train_policy(
     aw = torch.from_numpy(aw_np).to(device)
     bw = torch.from_numpy(bw_np).to(device)
 
+    img = data.depth if data.depth is not None else data.rgb
+    mcfg = dict(mcfg, input_hw=[int(img.shape[1]), int(img.shape[2])])
     torch.manual_seed(derive_seed(seed, "init", tag))
     model = build_model(mcfg).to(device)
     if init_state is not None:
