@@ -1,0 +1,791 @@
+"""Expert trajectories: batch mode per shard, single-path mode, the expert rollout and policy.
+
+One shard (``shard_007``) of one area draws its start/goal pairs with
+``derive_seed(seed, area, shard)``, plans each with OMPL (see :mod:`indoornav.planning`),
+rolls the expert out with Habitat's discrete actions and writes, atomically:
+
+* ``{shard}.parquet`` -- one row per expert step: path_id, step, x, y, yaw, row, col, action
+  (taken at this pose; the last step is STOP), room, room_name, behavior, goal_x, goal_y;
+* ``{shard}.paths.parquet`` -- one row per pair, failures included with their status;
+* ``{shard}.dense.parquet`` -- the continuous planned path: path_id, idx, x, y, yaw, s;
+* ``{shard}.timings.parquet`` -- path_id, plan_time_s: wall clock, the one file of this stage
+  that is *not* deterministic (never hash it).
+
+The first three are byte-identical for the same config and seed (timeouts aside: a query
+that hits ``time_limit_s`` depends on the machine; ``max_iterations`` is the deterministic
+limit and binds first with the defaults).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .actions import BEHAVIORS, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action, wrap_angle
+from .classes import split_room_name
+from .floorplan import FloorPlan
+from .io import derive_seed, sha256_file, versions, write_parquet_atomic
+from .planning import (
+    ClearanceMap,
+    Episode,
+    PathPlanner,
+    PlannerParams,
+    PlanningError,
+    geodesic_distance_field,
+    path_length,
+    resample_polyline,
+    sample_pairs,
+    seed_ompl,
+)
+
+log = logging.getLogger(__name__)
+
+SHARD_PREFIX = "shard_"
+
+
+# ----------------------------------------------------------------------------------------
+# Parameters
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class TrajectoryParams:
+    """Config keys under ``trajectories`` (besides the planner's, see PlannerParams)."""
+
+    paths_per_area: int = 40  # start/goal pairs per area, split over the shards
+    shards: int = 2  # Snakemake jobs per area
+    margin: float = 0.05  # metres added to the robot radius when inflating obstacles
+    min_geodesic_m: float = 2.0  # episode geodesic distance range
+    max_geodesic_m: float = 30.0
+    straight_ratio: float = 1.1  # geodesic/euclidean below this: mostly rejected (Habitat)
+    replan_ratio: float = 1.3  # replan when planned length / geodesic exceeds this
+    max_attempts: int = 3  # planner runs per pair (shortest kept)
+    lookahead_m: float = 0.6  # carrot distance of the path follower
+    door_radius_m: float = 0.5  # cross_doorway within this of a door pixel or a room change
+    turn_in_place_min_steps: int = 4  # a run of this many turns is labelled turn_in_place
+    dense_spacing_m: float = 0.05  # spacing of the dense continuous path
+    preview_paths: int = 6  # paths drawn on preview.png
+    planner: PlannerParams = field(default_factory=PlannerParams)
+
+    @staticmethod
+    def from_config(traj: dict[str, Any] | None) -> "TrajectoryParams":
+        traj = dict(traj or {})
+        p = TrajectoryParams(planner=PlannerParams.from_config(traj))
+        for k in ("paths_per_area", "shards", "margin", "min_geodesic_m", "max_geodesic_m", "straight_ratio",
+                  "replan_ratio", "max_attempts", "lookahead_m", "door_radius_m", "turn_in_place_min_steps",
+                  "dense_spacing_m", "preview_paths"):
+            if k in traj:
+                try:
+                    setattr(p, k, type(getattr(p, k))(traj[k]))
+                except (TypeError, ValueError):
+                    raise PlanningError(f"trajectories.{k} = {traj[k]!r}: expected a {type(getattr(p, k)).__name__}")
+        p.validate()
+        return p
+
+    def validate(self) -> None:
+        if self.paths_per_area < 0 or self.shards < 1:
+            raise PlanningError("trajectories.paths_per_area must be >= 0 and trajectories.shards >= 1")
+        if self.max_attempts < 1:
+            raise PlanningError(f"trajectories.max_attempts = {self.max_attempts}: must be >= 1")
+        for k in ("lookahead_m", "dense_spacing_m", "door_radius_m"):
+            if not getattr(self, k) > 0:
+                raise PlanningError(f"trajectories.{k} = {getattr(self, k)}: must be > 0")
+        if not self.min_geodesic_m < self.max_geodesic_m:
+            raise PlanningError("trajectories.min_geodesic_m must be below trajectories.max_geodesic_m")
+
+    def as_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k != "planner"}
+        d["planner"] = self.planner.as_dict()
+        return d
+
+
+def shard_index(shard: str) -> int:
+    if not shard.startswith(SHARD_PREFIX) or not shard[len(SHARD_PREFIX):].isdigit():
+        raise PlanningError(f"shard name {shard!r}: expected 'shard_<number>', e.g. 'shard_000'")
+    return int(shard[len(SHARD_PREFIX):])
+
+
+def shard_names(n: int) -> list[str]:
+    return [f"{SHARD_PREFIX}{i:03d}" for i in range(n)]
+
+
+def shard_path_ids(shard: str, params: TrajectoryParams) -> range:
+    """The area-wide path ids of one shard (paths_per_area split evenly over the shards)."""
+    k = shard_index(shard)
+    if k >= params.shards:
+        raise PlanningError(f"{shard}: index {k} >= trajectories.shards = {params.shards}")
+    per = math.ceil(params.paths_per_area / params.shards) if params.paths_per_area else 0
+    return range(min(k * per, params.paths_per_area), min((k + 1) * per, params.paths_per_area))
+
+
+# ----------------------------------------------------------------------------------------
+# Expert rollout along a planned path
+# ----------------------------------------------------------------------------------------
+
+
+def _decide(x, y, yaw, carrot, space: ActionSpace):
+    """TURN toward the carrot when the heading error exceeds half a turn, else FORWARD."""
+    err = float(wrap_angle(math.atan2(carrot[1] - y, carrot[0] - x) - yaw))
+    if abs(err) > 0.5 * space.turn_angle + 1e-9:
+        return (TURN_LEFT if err > 0 else TURN_RIGHT), err
+    return MOVE_FORWARD, err
+
+
+@dataclass
+class Rollout:
+    poses: np.ndarray  # (N, 3) x, y, yaw at which each action is taken
+    actions: np.ndarray  # (N,) int8, last is STOP when status == ok
+    status: str  # ok / rollout_failed
+
+    @property
+    def length_m(self) -> float:
+        return path_length(self.poses[:, :2])
+
+
+def _segment_clear(cmap: ClearanceMap, p0, p1, extra: float) -> bool:
+    """The segment keeps clearance >= required + extra (a stricter line of sight)."""
+    n = max(1, int(math.ceil(math.hypot(p1[0] - p0[0], p1[1] - p0[1]) / cmap.resolution)))
+    t = np.linspace(0.0, 1.0, n + 1)
+    c = cmap.clearance_at(p0[0] + t * (p1[0] - p0[0]), p0[1] + t * (p1[1] - p0[1]))
+    return bool(c.min() >= cmap.required_clearance + extra - 1e-9)
+
+
+def _sight_pad(cmap: ClearanceMap, space: ActionSpace) -> float:
+    """Extra clearance a carrot segment needs so a FORWARD up to half a turn off it stays valid."""
+    return space.forward_step * math.sin(0.5 * space.turn_angle) + 0.5 * cmap.resolution
+
+
+def rollout_path(cmap: ClearanceMap, path: np.ndarray, start_yaw: float, space: ActionSpace,
+                 success_distance: float = 0.2, lookahead: float = 0.6, max_steps: int | None = None) -> Rollout:
+    """Follow ``path`` (N, 2) from its first point with the discrete actions (carrot chasing).
+
+    Turns in place toward the first leg, then alternates FORWARD and single turns whenever
+    the heading error to the carrot exceeds half a turn step. The carrot is the farthest of
+    a few path points ahead (up to ``lookahead``) seen along a segment with some spare
+    clearance; it depends on the position only, so turning never flips it. A FORWARD is
+    taken only when the motion is valid (every pose is valid); when blocked the expert turns
+    (one committed direction) until a valid FORWARD opens. STOP is issued within
+    ``success_distance`` of the goal (the path's last point).
+    """
+    path = resample_polyline(path, 0.05)
+    goal = path[-1]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    total = float(s[-1])
+    if max_steps is None:
+        max_steps = int(4 * total / space.forward_step + 4 * math.ceil(2 * math.pi / space.turn_angle)) + 50
+    x, y, yaw = float(path[0, 0]), float(path[0, 1]), float(wrap_angle(start_yaw))
+    poses, actions = [], []
+    k = 0
+    stop_r = success_distance - 1e-3
+    pad = _sight_pad(cmap, space)
+    las = [lookahead * f for f in (1.0, 0.75, 0.5)]
+    status = "rollout_failed"
+    blocked = 0  # committed turn direction while blocked (0 = not blocked)
+    for _ in range(max_steps):
+        poses.append((x, y, yaw))
+        dg = math.hypot(goal[0] - x, goal[1] - y)
+        if dg <= stop_r:
+            actions.append(STOP)
+            status = "ok"
+            break
+        # progress: nearest path point ahead within a window (keeps progress monotone)
+        hi = int(np.searchsorted(s, s[k] + 2.0 * lookahead + space.forward_step, side="right"))
+        seg = path[k:max(hi, k + 1)]
+        k = k + int(np.argmin((seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2))
+        carrot = None
+        for la in las:
+            cand = goal if total - s[k] <= la else path[int(np.searchsorted(s, s[k] + la))]
+            if _segment_clear(cmap, (x, y), cand, pad) or (cand is goal and cmap.motion_valid((x, y), goal)):
+                carrot = cand
+                break
+        if carrot is None:
+            carrot = goal if total - s[k] <= space.forward_step else path[int(np.searchsorted(s, s[k] + space.forward_step))]
+        action, err = _decide(x, y, yaw, carrot, space)
+        nx, ny, _ = apply_action(x, y, yaw, MOVE_FORWARD, space)
+        fwd_ok = cmap.motion_valid((x, y), (nx, ny))
+        if blocked:
+            # committed: keep turning until a forward step is valid, then take it
+            if fwd_ok and abs(err) < 0.5 * math.pi:
+                action, blocked = MOVE_FORWARD, 0
+            else:
+                action = blocked
+        elif action == MOVE_FORWARD and not fwd_ok:
+            blocked = TURN_LEFT if err >= 0 else TURN_RIGHT
+            action = blocked
+        actions.append(action)
+        x, y, yaw = apply_action(x, y, yaw, action, space)
+    return Rollout(np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(actions, np.int8), status)
+
+
+def dense_path_table(path: np.ndarray, spacing: float) -> dict[str, np.ndarray]:
+    """The continuous path resampled every ``spacing`` metres with its tangent yaw and arc length."""
+    p = resample_polyline(path, spacing)
+    d = np.diff(p, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(0)
+    yaw = np.concatenate([yaw, yaw[-1:]]) if len(yaw) else np.zeros(len(p))
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))]) if len(d) else np.zeros(len(p))
+    return {"x": p[:, 0], "y": p[:, 1], "yaw": yaw, "s": s}
+
+
+# ----------------------------------------------------------------------------------------
+# Closed-loop expert from any pose
+# ----------------------------------------------------------------------------------------
+
+
+class ExpertPolicy:
+    """An expert usable from any pose (DAgger labels, the expert baseline in evaluation).
+
+    It descends a clearance-weighted geodesic field of the goal (cost factor
+    ``1 + clearance_weight * (preferred - clearance)_+ / preferred`` per cell, so it keeps off
+    walls), aims at the farthest point of the descent within ``lookahead`` that it sees, and
+    turns / moves forward like the path follower. STOP within ``success_distance``.
+    Deterministic and stateless: ``act(x, y, yaw)`` depends only on the pose.
+    """
+
+    def __init__(self, cmap: ClearanceMap, goal, action_space: ActionSpace | None = None,
+                 success_distance: float = 0.2, lookahead: float = 0.75,
+                 preferred_clearance: float = 0.5, clearance_weight: float = 2.0):
+        self.cmap = cmap
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.space = action_space or ActionSpace()
+        self.success_distance = float(success_distance)
+        self.lookahead = float(lookahead)
+        pref = max(float(preferred_clearance), 1e-6)
+        cost = 1.0 + clearance_weight * np.maximum(pref - cmap.clearance, 0.0) / pref
+        self.field = geodesic_distance_field(cmap, self.goal, cost=cost)
+
+    def distance_to_go(self, x: float, y: float) -> float:
+        """Weighted field value at (x, y) (inf when unreachable)."""
+        r, c = self.cmap.plan.world_to_pixel(x, y)
+        if not self.cmap.plan.in_bounds(r, c):
+            return math.inf
+        return float(self.field[int(r), int(c)])
+
+    def _descent(self, x: float, y: float) -> list[tuple[float, float]]:
+        plan = self.cmap.plan
+        f = self.field
+        h, w = f.shape
+        r, c = (int(v) for v in plan.world_to_pixel(x, y))
+        if not plan.in_bounds(r, c) or not np.isfinite(f[r, c]):
+            nx, ny, r, c, _ = self.cmap.nearest_valid(x, y)
+            if not np.isfinite(f[r, c]):
+                return []
+        pts = []
+        n = int(math.ceil(self.lookahead / plan.resolution))
+        for _ in range(n):
+            best, br, bc = f[r, c], r, c
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < h and 0 <= cc < w and f[rr, cc] < best:
+                        best, br, bc = f[rr, cc], rr, cc
+            if (br, bc) == (r, c):
+                break
+            r, c = br, bc
+            px, py = plan.pixel_to_world(r, c)
+            pts.append((float(px), float(py)))
+        return pts
+
+    def act(self, x: float, y: float, yaw: float) -> int:
+        gx, gy = self.goal
+        dg = math.hypot(gx - x, gy - y)
+        if dg <= self.success_distance - 1e-3:
+            return STOP
+        cm = self.cmap
+        if dg <= self.lookahead and cm.motion_valid((x, y), (gx, gy)):
+            carrots = [(gx, gy)]
+        else:
+            trace = self._descent(x, y)
+            if not trace:
+                return STOP  # unreachable goal: nothing better to do
+            carrots = [p for p in trace[::-1] if cm.motion_valid((x, y), p)] or [trace[0]]
+            carrots = carrots[:1] + [trace[min(len(trace) - 1, 4)]]
+        for carrot in carrots:
+            a, err = _decide(x, y, yaw, carrot, self.space)
+            if a != MOVE_FORWARD:
+                return a
+            nx, ny, _ = apply_action(x, y, yaw, MOVE_FORWARD, self.space)
+            if cm.motion_valid((x, y), (nx, ny)):
+                return MOVE_FORWARD
+        err = float(wrap_angle(math.atan2(carrots[0][1] - y, carrots[0][0] - x) - yaw))
+        return TURN_LEFT if err >= 0 else TURN_RIGHT
+
+
+# ----------------------------------------------------------------------------------------
+# Rooms and behaviours
+# ----------------------------------------------------------------------------------------
+
+
+class RoomLookup:
+    """Room id / name / type and door distance at world points of one floor plan."""
+
+    def __init__(self, plan: FloorPlan):
+        import cv2
+
+        self.plan = plan
+        self.names = {int(k): str(v) for k, v in plan.room_names.items()}
+        if plan.doors is not None and plan.doors.any():
+            src = np.where(plan.doors, 0, 1).astype(np.uint8)
+            self.door_dist = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64) * plan.resolution
+        else:
+            self.door_dist = None
+
+    def room_ids(self, x, y) -> np.ndarray:
+        if self.plan.rooms is None:
+            return np.zeros(np.shape(x), np.int64)
+        return np.asarray(self.plan.room_at(x, y), np.int64)
+
+    def name(self, rid: int) -> str:
+        if rid == 0:
+            return ""
+        return self.names.get(int(rid), f"room_{int(rid)}")
+
+    def type(self, rid: int) -> str:
+        n = self.name(rid)
+        if not n:
+            return ""
+        try:
+            return split_room_name(n)[0]
+        except ValueError:
+            return n
+
+    def door_distance(self, x, y) -> np.ndarray:
+        if self.door_dist is None:
+            return np.full(np.shape(x), np.inf)
+        row, col = self.plan.world_to_pixel(x, y)
+        ok = self.plan.in_bounds(row, col)
+        out = np.full(np.shape(row), np.inf)
+        out[ok] = self.door_dist[row[ok], col[ok]]
+        return out
+
+
+def label_behaviors(rooms: RoomLookup, poses: np.ndarray, actions: np.ndarray, room_ids: np.ndarray,
+                    door_radius: float = 0.5, turn_run: int = 4) -> list[str]:
+    """One behaviour per step (see indoornav.actions.BEHAVIORS), by priority:
+
+    stop (the STOP step) > turn_in_place (the turns before the first FORWARD, and any run of
+    >= ``turn_run`` consecutive turns) > cross_doorway (within ``door_radius`` of a door pixel
+    or of a point where the room changes) > follow_hallway (room type hallway) > traverse_room.
+    """
+    n = len(actions)
+    out = ["traverse_room"] * n
+    if n == 0:
+        return out
+    x, y = poses[:, 0], poses[:, 1]
+    types = [rooms.type(int(r)) for r in room_ids]
+    for i in range(n):
+        if types[i] == "hallway":
+            out[i] = "follow_hallway"
+    near = rooms.door_distance(x, y) <= door_radius
+    change = np.nonzero(room_ids[1:] != room_ids[:-1])[0]
+    if change.size:
+        mid = 0.5 * (poses[change, :2] + poses[change + 1, :2])
+        d = np.hypot(x[:, None] - mid[None, :, 0], y[:, None] - mid[None, :, 1]).min(axis=1)
+        near |= d <= door_radius
+    for i in np.nonzero(near)[0]:
+        out[i] = "cross_doorway"
+    turning = np.isin(actions, (TURN_LEFT, TURN_RIGHT))
+    i = 0
+    first_fwd = True
+    while i < n:
+        if turning[i]:
+            j = i
+            while j < n and turning[j]:
+                j += 1
+            if first_fwd or (j - i) >= turn_run:
+                for k in range(i, j):
+                    out[k] = "turn_in_place"
+            i = j
+        else:
+            if actions[i] == MOVE_FORWARD:
+                first_fwd = False
+            i += 1
+    if actions[-1] == STOP:
+        out[-1] = "stop"
+    assert all(b in BEHAVIORS for b in out)
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# One path end to end
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class PathRecord:
+    path_id: int
+    episode: Episode
+    status: str
+    plan_time_s: float
+    path: np.ndarray  # planned continuous path (N, 2), empty if none
+    rollout: Rollout | None
+    message: str = ""
+
+
+def plan_and_roll(planner: PathPlanner, episode: Episode, path_id: int, params: TrajectoryParams,
+                  space: ActionSpace, success_distance: float) -> PathRecord:
+    """Plan (up to max_attempts, shortest kept, replanning while length/geodesic > replan_ratio)
+    and roll the expert out. Failures come back with their status, never raise."""
+    best = None
+    total_time = 0.0
+    for _ in range(params.max_attempts):
+        res = planner.plan(episode.start, episode.goal)
+        total_time += res.plan_time_s
+        if res.status != "ok":
+            if best is None:
+                best = res
+            if res.status != "timeout":
+                break
+            continue
+        if best is None or best.status != "ok" or path_length(res.path) < path_length(best.path):
+            best = res
+        geo = episode.geodesic_m
+        if not (np.isfinite(geo) and geo > 0) or path_length(best.path) / geo <= params.replan_ratio:
+            break
+    assert best is not None
+    if best.status != "ok":
+        return PathRecord(path_id, episode, best.status, total_time, np.zeros((0, 2)), None, best.message)
+    ro = rollout_path(planner.cmap, best.path, episode.start_yaw, space, success_distance, params.lookahead_m)
+    status = "ok" if ro.status == "ok" else ro.status
+    return PathRecord(path_id, episode, status, total_time, best.path, ro)
+
+
+STEP_COLUMNS = ("path_id", "step", "x", "y", "yaw", "row", "col", "action", "room", "room_name", "behavior",
+                "goal_x", "goal_y")
+PATH_COLUMNS = ("path_id", "start_x", "start_y", "start_yaw", "goal_x", "goal_y", "geodesic_m", "euclidean_m",
+                "length_m", "rollout_length_m", "n_steps", "status", "rooms", "median_clearance_m",
+                "min_clearance_m", "message")
+
+
+def records_to_tables(records: list[PathRecord], cmap: ClearanceMap, params: TrajectoryParams):
+    """Steps, paths and dense tables (pyarrow) of a list of PathRecords; deterministic."""
+    import pyarrow as pa
+
+    plan = cmap.plan
+    rooms = RoomLookup(plan)
+    steps: dict[str, list] = {c: [] for c in STEP_COLUMNS}
+    paths: dict[str, list] = {c: [] for c in PATH_COLUMNS}
+    dense: dict[str, list] = {c: [] for c in ("path_id", "idx", "x", "y", "yaw", "s")}
+    for rec in records:
+        ep = rec.episode
+        ro = rec.rollout
+        visited: list[str] = []
+        med = mn = float("nan")
+        n_steps = 0
+        ro_len = float("nan")
+        if ro is not None and len(ro.actions):
+            p = ro.poses
+            rid = rooms.room_ids(p[:, 0], p[:, 1])
+            beh = label_behaviors(rooms, p, ro.actions, rid, params.door_radius_m, params.turn_in_place_min_steps)
+            row, col = plan.world_to_pixel(p[:, 0], p[:, 1])
+            n = len(p)
+            n_steps = n
+            ro_len = ro.length_m
+            steps["path_id"].append(np.full(n, rec.path_id, np.int32))
+            steps["step"].append(np.arange(n, dtype=np.int32))
+            steps["x"].append(p[:, 0])
+            steps["y"].append(p[:, 1])
+            steps["yaw"].append(p[:, 2])
+            steps["row"].append(row.astype(np.int32))
+            steps["col"].append(col.astype(np.int32))
+            steps["action"].append(ro.actions.astype(np.int8))
+            steps["room"].append(rid.astype(np.int32))
+            steps["room_name"].append(np.array([rooms.name(int(r)) for r in rid], dtype=object))
+            steps["behavior"].append(np.array(beh, dtype=object))
+            steps["goal_x"].append(np.full(n, ep.goal[0]))
+            steps["goal_y"].append(np.full(n, ep.goal[1]))
+            for r in rid:
+                nm = rooms.name(int(r))
+                if nm and (not visited or visited[-1] != nm):
+                    visited.append(nm)
+        if len(rec.path):
+            dp = dense_path_table(rec.path, params.dense_spacing_m)
+            m = len(dp["x"])
+            dense["path_id"].append(np.full(m, rec.path_id, np.int32))
+            dense["idx"].append(np.arange(m, dtype=np.int32))
+            for c in ("x", "y", "yaw", "s"):
+                dense[c].append(dp[c])
+            clr = cmap.clearance_at(dp["x"], dp["y"])
+            med, mn = float(np.median(clr)), float(clr.min())
+        paths["path_id"].append(rec.path_id)
+        paths["start_x"].append(ep.start[0])
+        paths["start_y"].append(ep.start[1])
+        paths["start_yaw"].append(ep.start_yaw)
+        paths["goal_x"].append(ep.goal[0])
+        paths["goal_y"].append(ep.goal[1])
+        paths["geodesic_m"].append(ep.geodesic_m)
+        paths["euclidean_m"].append(ep.euclidean_m)
+        paths["length_m"].append(path_length(rec.path) if len(rec.path) else float("nan"))
+        paths["rollout_length_m"].append(ro_len)
+        paths["n_steps"].append(n_steps)
+        paths["status"].append(rec.status)
+        paths["rooms"].append(visited)
+        paths["median_clearance_m"].append(med)
+        paths["min_clearance_m"].append(mn)
+        paths["message"].append(rec.message)
+
+    def cat(chunks, dtype):
+        return np.concatenate(chunks) if chunks else np.zeros(0, dtype)
+
+    step_types = {"path_id": pa.int32(), "step": pa.int32(), "x": pa.float64(), "y": pa.float64(),
+                  "yaw": pa.float64(), "row": pa.int32(), "col": pa.int32(), "action": pa.int8(),
+                  "room": pa.int32(), "room_name": pa.string(), "behavior": pa.string(),
+                  "goal_x": pa.float64(), "goal_y": pa.float64()}
+    t_steps = pa.table({c: pa.array(cat(steps[c], object if t == pa.string() else None)
+                                    if steps[c] else [], type=t) for c, t in step_types.items()})
+    path_types = {"path_id": pa.int32(), "start_x": pa.float64(), "start_y": pa.float64(),
+                  "start_yaw": pa.float64(), "goal_x": pa.float64(), "goal_y": pa.float64(),
+                  "geodesic_m": pa.float64(), "euclidean_m": pa.float64(), "length_m": pa.float64(),
+                  "rollout_length_m": pa.float64(), "n_steps": pa.int32(), "status": pa.string(),
+                  "rooms": pa.list_(pa.string()), "median_clearance_m": pa.float64(),
+                  "min_clearance_m": pa.float64(), "message": pa.string()}
+    t_paths = pa.table({c: pa.array(paths[c], type=t) for c, t in path_types.items()})
+    dense_types = {"path_id": pa.int32(), "idx": pa.int32(), "x": pa.float64(), "y": pa.float64(),
+                   "yaw": pa.float64(), "s": pa.float64()}
+    t_dense = pa.table({c: pa.array(cat(dense[c], None) if dense[c] else [], type=t) for c, t in dense_types.items()})
+    return t_steps, t_paths, t_dense
+
+
+# ----------------------------------------------------------------------------------------
+# Batch mode: one shard
+# ----------------------------------------------------------------------------------------
+
+
+def _robot(robot: dict[str, Any] | None) -> float:
+    robot = dict(robot or {})
+    r = robot.get("radius", 0.18)
+    if not (isinstance(r, (int, float)) and r > 0):
+        raise PlanningError(f"robot.radius = {r!r}: must be a positive number of metres")
+    return float(r)
+
+
+def _actions(actions: dict[str, Any] | None) -> tuple[ActionSpace, float]:
+    a = dict(actions or {})
+    space = ActionSpace(float(a.get("forward_step", 0.25)), float(a.get("turn_angle_deg", 10.0)))
+    sd = float(a.get("success_distance", 0.2))
+    if not (space.forward_step > 0 and space.turn_angle_deg > 0 and sd > 0):
+        raise PlanningError("actions.forward_step, actions.turn_angle_deg and actions.success_distance must be > 0")
+    return space, sd
+
+
+def floorplan_hash(plan_dir: str | os.PathLike) -> str:
+    return sha256_file(Path(plan_dir) / "floorplan.png")
+
+
+def generate_shard(plan_dir: str | os.PathLike, out_steps: str | os.PathLike, area: str, shard: str, seed: int,
+                   trajectories: dict[str, Any] | None = None, robot: dict[str, Any] | None = None,
+                   actions: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Batch mode for one shard: sample pairs, plan, roll out, write the four shard files.
+
+    ``out_steps`` is ``.../{shard}.parquet``; the others go beside it
+    (``{shard}.paths.parquet``, ``{shard}.dense.parquet``, ``{shard}.timings.parquet``).
+    Returns a small summary (counts per status, timings) for the log.
+    """
+    import time
+
+    import pyarrow as pa
+
+    t0 = time.perf_counter()
+    params = TrajectoryParams.from_config(trajectories)
+    radius = _robot(robot)
+    space, success = _actions(actions)
+    ids = shard_path_ids(shard, params)
+    shard_seed = derive_seed(seed, area, shard)
+    seed_ompl(derive_seed(seed, area, shard, "ompl"))
+    plan = FloorPlan.load(plan_dir)
+    cmap = ClearanceMap.from_floorplan(plan, radius, params.margin)
+    rng = np.random.default_rng(shard_seed)
+    episodes = sample_pairs(cmap, rng, len(ids), params.min_geodesic_m, params.max_geodesic_m,
+                            params.straight_ratio) if len(ids) else []
+    t_sample = time.perf_counter() - t0
+    planner = PathPlanner(cmap, params.planner)
+    records = []
+    for pid, ep in zip(ids, episodes):
+        rec = plan_and_roll(planner, ep, pid, params, space, success)
+        log.info("%s %s path %d: %s, geodesic %.2f m, planned %.2f m, %d steps, plan %.3f s", area, shard, pid,
+                 rec.status, ep.geodesic_m, path_length(rec.path), 0 if rec.rollout is None else len(rec.rollout.actions),
+                 rec.plan_time_s)
+        records.append(rec)
+    t_steps, t_paths, t_dense = records_to_tables(records, cmap, params)
+    meta = {
+        "stage": "trajectories",
+        "area": area,
+        "shard": shard,
+        "seed": int(seed),
+        "shard_seed": int(shard_seed),
+        "floorplan_sha256": floorplan_hash(plan_dir),
+        "floorplan_source_sha256": plan.meta.get("source_sha256"),
+        "robot": {"radius": radius, **{k: v for k, v in dict(robot or {}).items() if k != "radius"}},
+        "actions": {"forward_step": space.forward_step, "turn_angle_deg": space.turn_angle_deg,
+                    "success_distance": success},
+        "trajectories": params.as_dict(),
+        "versions": versions(),
+    }
+    out_steps = Path(out_steps)
+    base = out_steps.with_name(out_steps.name[: -len(".parquet")] if out_steps.name.endswith(".parquet") else out_steps.name)
+    write_parquet_atomic(t_steps, out_steps, metadata={**meta, "table": "steps"})
+    write_parquet_atomic(t_paths, f"{base}.paths.parquet", metadata={**meta, "table": "paths"})
+    write_parquet_atomic(t_dense, f"{base}.dense.parquet", metadata={**meta, "table": "dense"})
+    timings = pa.table({"path_id": pa.array([r.path_id for r in records], pa.int32()),
+                        "plan_time_s": pa.array([r.plan_time_s for r in records], pa.float64())})
+    write_parquet_atomic(timings, f"{base}.timings.parquet",
+                         metadata={"stage": "trajectories", "area": area, "shard": shard,
+                                   "note": "wall-clock timings: not deterministic"})
+    statuses: dict[str, int] = {}
+    for r in records:
+        statuses[r.status] = statuses.get(r.status, 0) + 1
+    summary = {"area": area, "shard": shard, "paths": len(records), "status": statuses,
+               "sample_s": t_sample, "total_s": time.perf_counter() - t0,
+               "plan_s": float(sum(r.plan_time_s for r in records))}
+    log.info("summary %s", summary)
+    return summary
+
+
+def shard_outputs(steps_path: str | os.PathLike) -> dict[str, Path]:
+    """The four files of a shard given its steps file."""
+    p = Path(steps_path)
+    base = p.with_name(p.name[: -len(".parquet")])
+    return {"steps": p, "paths": Path(f"{base}.paths.parquet"), "dense": Path(f"{base}.dense.parquet"),
+            "timings": Path(f"{base}.timings.parquet")}
+
+
+def write_preview(plan_dir: str | os.PathLike, dense_files, out_png: str | os.PathLike, n_paths: int = 6) -> None:
+    """preview.png: the floor plan with the first ``n_paths`` ok paths of the shards drawn."""
+    import pyarrow.parquet as pq
+
+    from .floorplan import save_preview
+
+    plan = FloorPlan.load(plan_dir)
+    paths = []
+    for f in sorted(str(p) for p in dense_files):
+        t = pq.read_table(f).to_pandas()
+        for _, g in t.groupby("path_id", sort=True):
+            if len(paths) >= n_paths:
+                break
+            paths.append(g[["x", "y"]].to_numpy())
+    save_preview(plan, out_png, paths=paths)
+
+
+# ----------------------------------------------------------------------------------------
+# Single-path mode
+# ----------------------------------------------------------------------------------------
+
+
+def resolve_point(spec: str, cmap: ClearanceMap, pixels: bool = False, what: str = "start") -> tuple[float, float]:
+    """'x,y' metres, 'row,col' with ``pixels``, or a room name ('office_3': its most open point)."""
+    plan = cmap.plan
+    parts = [p.strip() for p in spec.split(",")]
+    if len(parts) == 2:
+        try:
+            a, b = float(parts[0]), float(parts[1])
+        except ValueError:
+            a = b = None
+        if a is not None:
+            if pixels:
+                x, y = plan.pixel_to_world(a, b)
+                x, y = float(x), float(y)
+            else:
+                x, y = a, b
+            if not cmap.is_valid(x, y):
+                raise PlanningError(cmap.explain_invalid(x, y, f"--{what}"))
+            return x, y
+    names = {v: k for k, v in plan.room_names.items()}
+    if spec not in names:
+        raise PlanningError(
+            f"--{what} {spec!r}: neither 'x,y' (metres), 'row,col' (with --pixels) nor a room of this area; "
+            f"rooms: {', '.join(sorted(names, key=lambda n: (len(n), n))) or '(none: the floor plan has no room names)'}"
+        )
+    if plan.rooms is None:
+        raise PlanningError(f"--{what} {spec!r}: the floor plan has no rooms.png")
+    mask = (plan.rooms == names[spec]) & cmap.valid
+    if not mask.any():
+        raise PlanningError(f"--{what} {spec!r}: the room has no position where the robot fits")
+    clr = np.where(mask, cmap.clearance, -1.0)
+    r, c = np.unravel_index(int(np.argmax(clr)), clr.shape)
+    x, y = plan.pixel_to_world(r, c)
+    return float(x), float(y)
+
+
+def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: str | os.PathLike,
+                pixels: bool = False, seed: int = 42, area: str = "", trajectories: dict[str, Any] | None = None,
+                robot: dict[str, Any] | None = None, actions: dict[str, Any] | None = None,
+                start_yaw: float | None = None) -> dict[str, Any]:
+    """Single-path mode: plan one path, roll it out, write ``{out}.parquet`` (steps),
+    ``{out}.paths.parquet``, ``{out}.dense.parquet`` and ``{out}.png`` (start blue, goal green)."""
+    from .floorplan import render_preview
+    from .io import write_png_atomic
+
+    params = TrajectoryParams.from_config(trajectories)
+    radius = _robot(robot)
+    space, success = _actions(actions)
+    seed_ompl(derive_seed(seed, area, "single", start, goal))
+    plan = FloorPlan.load(plan_dir)
+    cmap = ClearanceMap.from_floorplan(plan, radius, params.margin)
+    s = resolve_point(start, cmap, pixels, "start")
+    g = resolve_point(goal, cmap, pixels, "goal")
+    if cmap.component_at(*s) != cmap.component_at(*g):
+        geo = math.inf
+    else:
+        geo = float(geodesic_distance_field(cmap, s)[tuple(int(v) for v in plan.world_to_pixel(*g))])
+    if start_yaw is None:
+        start_yaw = float(np.random.default_rng(derive_seed(seed, area, "single-yaw")).uniform(-math.pi, math.pi))
+    ep = Episode(s, g, float(start_yaw), geo, math.hypot(g[0] - s[0], g[1] - s[1]))
+    planner = PathPlanner(cmap, params.planner)
+    rec = plan_and_roll(planner, ep, 0, params, space, success)
+    t_steps, t_paths, t_dense = records_to_tables([rec], cmap, params)
+    meta = {"stage": "trajectories-single", "area": area, "seed": int(seed), "start": start, "goal": goal,
+            "floorplan_sha256": floorplan_hash(plan_dir), "robot": {"radius": radius},
+            "trajectories": params.as_dict(), "versions": versions()}
+    out = str(out_prefix)
+    write_parquet_atomic(t_steps, f"{out}.parquet", metadata={**meta, "table": "steps"})
+    write_parquet_atomic(t_paths, f"{out}.paths.parquet", metadata={**meta, "table": "paths"})
+    write_parquet_atomic(t_dense, f"{out}.dense.parquet", metadata={**meta, "table": "dense"})
+    drawn = [rec.path] if len(rec.path) else [np.array([s, g])]
+    write_png_atomic(f"{out}.png", render_preview(plan, scale=2, paths=drawn))
+    return {"status": rec.status, "start": s, "goal": g, "geodesic_m": geo,
+            "length_m": path_length(rec.path) if len(rec.path) else float("nan"),
+            "n_steps": 0 if rec.rollout is None else len(rec.rollout.actions), "plan_time_s": rec.plan_time_s,
+            "message": rec.message, "files": [f"{out}.parquet", f"{out}.paths.parquet", f"{out}.dense.parquet", f"{out}.png"]}
+
+
+# ----------------------------------------------------------------------------------------
+# A floor plan straight from a synthetic area's ground truth (tests, benchmarks)
+# ----------------------------------------------------------------------------------------
+
+
+def synthetic_floorplan(name: str = "Area_1", seed: int = 42, resolution: float = 0.05,
+                        robot_height: float = 1.0) -> FloorPlan:
+    """The exact floor plan of a synthetic area (no point sampling): free space, rooms, doors."""
+    from .classes import room_ids
+    from .floorplan import FloorPlanParams, grid_for_bounds
+    from .scenes.synthetic import generate_area, ground_truth_free
+
+    a = generate_area(name, seed)
+    xmin, xmax, ymin, ymax = a.bounds()
+    origin, (h, w) = grid_for_bounds(xmin, xmax, ymin, ymax, FloorPlanParams(resolution=resolution))
+    free = ground_truth_free(a, origin, (h, w), resolution, robot_height)
+    ids = room_ids(a.room_names())
+    cx = origin[0] + (np.arange(w) + 0.5) * resolution
+    cy = origin[1] + (h - np.arange(h) - 0.5) * resolution
+    rooms = np.zeros((h, w), np.uint16)
+    for (x0, y0, x1, y1), rn in a.floor_rects:
+        m = ((cy > y0) & (cy < y1))[:, None] & ((cx > x0) & (cx < x1))[None, :]
+        rooms[m] = ids[rn]
+    rooms[~free] = 0
+    doors = np.zeros((h, w), bool)
+    for d in a.doors:
+        x, y = d.center
+        hw = d.width / 2
+        if d.axis == "x":
+            m = ((cy > y - 0.15) & (cy < y + 0.15))[:, None] & ((cx > x - hw) & (cx < x + hw))[None, :]
+        else:
+            m = ((cy > y - hw) & (cy < y + hw))[:, None] & ((cx > x - 0.15) & (cx < x + 0.15))[None, :]
+        doors |= m
+    return FloorPlan(free=free, resolution=resolution, origin=origin, rooms=rooms, doors=doors,
+                     room_names={v: k for k, v in ids.items()}, meta={"source": f"synthetic:{name}:{seed}"})
