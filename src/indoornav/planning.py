@@ -581,7 +581,12 @@ class PlannerParams:
         }
         for k, attr in keys.items():
             if k in traj:
-                setattr(p, attr, type(getattr(p, attr))(traj[k]))
+                cur, v = getattr(p, attr), traj[k]
+                ok = isinstance(v, bool) if isinstance(cur, bool) else (
+                    isinstance(v, str) if isinstance(cur, str) else isinstance(v, (int, float)) and not isinstance(v, bool))
+                if not ok:
+                    raise PlanningError(f"trajectories.{k} = {v!r}: expected a {type(cur).__name__}")
+                setattr(p, attr, type(cur)(v))
         p.validate()
         return p
 

@@ -59,7 +59,7 @@ class TrajectoryParams:
     """Config keys under ``trajectories`` (besides the planner's, see PlannerParams)."""
 
     paths_per_area: int = 40  # start/goal pairs per area, split over the shards
-    shards: int = 2  # Snakemake jobs per area
+    n_shards: int = 2  # Snakemake jobs (shards) per area
     margin: float = 0.05  # metres added to the robot radius when inflating obstacles
     min_geodesic_m: float = 2.0  # episode geodesic distance range
     max_geodesic_m: float = 30.0
@@ -76,8 +76,12 @@ class TrajectoryParams:
     @staticmethod
     def from_config(traj: dict[str, Any] | None) -> "TrajectoryParams":
         traj = dict(traj or {})
+        known = set(TrajectoryParams.__dataclass_fields__) - {"planner"} | set(PlannerParams.__dataclass_fields__)
+        unknown = sorted(set(traj) - known)
+        if unknown:
+            raise PlanningError(f"trajectories: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(sorted(known))}")
         p = TrajectoryParams(planner=PlannerParams.from_config(traj))
-        for k in ("paths_per_area", "shards", "margin", "min_geodesic_m", "max_geodesic_m", "straight_ratio",
+        for k in ("paths_per_area", "n_shards", "margin", "min_geodesic_m", "max_geodesic_m", "straight_ratio",
                   "replan_ratio", "max_attempts", "lookahead_m", "door_radius_m", "turn_in_place_min_steps",
                   "dense_spacing_m", "preview_paths"):
             if k in traj:
@@ -89,8 +93,8 @@ class TrajectoryParams:
         return p
 
     def validate(self) -> None:
-        if self.paths_per_area < 0 or self.shards < 1:
-            raise PlanningError("trajectories.paths_per_area must be >= 0 and trajectories.shards >= 1")
+        if self.paths_per_area < 0 or self.n_shards < 1:
+            raise PlanningError("trajectories.paths_per_area must be >= 0 and trajectories.n_shards >= 1")
         if self.max_attempts < 1:
             raise PlanningError(f"trajectories.max_attempts = {self.max_attempts}: must be >= 1")
         for k in ("lookahead_m", "dense_spacing_m", "door_radius_m"):
@@ -118,9 +122,9 @@ def shard_names(n: int) -> list[str]:
 def shard_path_ids(shard: str, params: TrajectoryParams) -> range:
     """The area-wide path ids of one shard (paths_per_area split evenly over the shards)."""
     k = shard_index(shard)
-    if k >= params.shards:
-        raise PlanningError(f"{shard}: index {k} >= trajectories.shards = {params.shards}")
-    per = math.ceil(params.paths_per_area / params.shards) if params.paths_per_area else 0
+    if k >= params.n_shards:
+        raise PlanningError(f"{shard}: index {k} >= trajectories.n_shards = {params.n_shards}")
+    per = math.ceil(params.paths_per_area / params.n_shards) if params.paths_per_area else 0
     return range(min(k * per, params.paths_per_area), min((k + 1) * per, params.paths_per_area))
 
 

@@ -1,0 +1,65 @@
+# Expert trajectories (paper sections 5.2 and 6): per area and shard, random start/goal pairs
+# planned with OMPL on the inflated floor plan and rolled out with the discrete actions.
+
+
+def trajectory_shard_files(area):
+    d = f"results/trajectories/{area}"
+    out = []
+    for s in SHARDS:
+        out += [f"{d}/{s}.parquet", f"{d}/{s}.paths.parquet", f"{d}/{s}.dense.parquet"]
+    return out
+
+
+rule trajectories:
+    """One shard: pairs drawn with derive_seed(seed, area, shard), planned, rolled out."""
+    input:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        png="results/floorplans/{area}/floorplan.png",
+        rooms="results/floorplans/{area}/rooms.png",
+        doors="results/floorplans/{area}/doors.png",
+    output:
+        steps="results/trajectories/{area}/{shard}.parquet",
+        paths="results/trajectories/{area}/{shard}.paths.parquet",
+        dense="results/trajectories/{area}/{shard}.dense.parquet",
+        # wall-clock planning times: the one non-deterministic file of this stage
+        timings="results/trajectories/{area}/{shard}.timings.parquet",
+    params:
+        seed=config["seed"],
+        trajectories=config["trajectories"],
+        robot=config["robot"],
+        actions=config["actions"],
+    log:
+        "logs/trajectories/{area}/{shard}.log",
+    benchmark:
+        "benchmarks/trajectories/{area}/{shard}.tsv"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    script:
+        "../scripts/trajectories.py"
+
+
+rule trajectories_preview:
+    """A few planned paths of an area drawn on its floor plan (start blue, goal green)."""
+    input:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        dense=lambda wc: [f"results/trajectories/{wc.area}/{s}.dense.parquet" for s in SHARDS],
+    output:
+        "results/trajectories/{area}/preview.png",
+    params:
+        n_paths=config["trajectories"].get("preview_paths", 6),
+    log:
+        "logs/trajectories/{area}/preview.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/trajectories.py"
+
+
+EXTRA_TARGETS.append(
+    lambda: [f for a in AREAS for f in trajectory_shard_files(a)]
+    + [f"results/trajectories/{a}/preview.png" for a in AREAS]
+)
