@@ -17,6 +17,8 @@ rule floorplan:
     params:
         floorplan=config["floorplan"],
         robot_height=config["robot"]["height"],
+    conda:
+        "../envs/indoornav.yaml"
     log:
         "logs/floorplans/{area}.log",
     benchmark:
@@ -36,6 +38,8 @@ rule floorplan_check:
         truth=lambda wc: f"{s3dis_dir(wc.area)}/ground_truth.json",
     output:
         "results/floorplans/{area}/ground_truth_check.json",
+    conda:
+        "../envs/indoornav.yaml"
     log:
         "logs/floorplans/{area}.check.log",
     threads: 1

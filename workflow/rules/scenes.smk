@@ -6,8 +6,10 @@ rule synthesize:
     params:
         seed=config["seed"],
         synthetic=config["scenes"]["synthetic"],
-        s3dis_root=f"{config['scenes']['root']}/Stanford3dDataset_v1.2",
-        mesh_root=f"{config['scenes']['root']}/2D-3D-S",
+        s3dis_root=lambda wc, output: str(Path(output.truth).parent.parent),
+        mesh_root=lambda wc, output: str(Path(output.obj).parents[2]),
+    conda:
+        "../envs/indoornav.yaml"
     log:
         "logs/scenes/{area}.synthesize.log",
     benchmark:
@@ -30,6 +32,8 @@ rule ingest_points:
     params:
         area_dir=lambda wc: s3dis_dir(wc.area),
         unknown_classes=config["scenes"]["unknown_classes"],
+    conda:
+        "../envs/indoornav.yaml"
     log:
         "logs/scenes/{area}.ingest_points.log",
     benchmark:
@@ -50,6 +54,8 @@ rule ingest_mesh:
     output:
         ply="results/scenes/{area}/mesh.ply",
         labels="results/scenes/{area}/mesh_labels.parquet",
+    conda:
+        "../envs/indoornav.yaml"
     log:
         "logs/scenes/{area}.ingest_mesh.log",
     benchmark:
