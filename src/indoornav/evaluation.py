@@ -52,23 +52,29 @@ class EvaluationError(ValueError):
 EVAL_DEFAULTS: dict[str, Any] = {
     "episodes_per_area": 50,
     "max_steps": 500,
-    "min_geodesic": 1.0,
-    "max_geodesic": 1.0e9,
+    "min_geodesic_m": None,  # None: trajectories.min_geodesic_m (episodes drawn like the expert's pairs)
+    "max_geodesic_m": None,  # None: trajectories.max_geodesic_m
+    "straight_ratio": None,  # None: trajectories.straight_ratio
     "baselines": ["expert", "random", "forward_only", "goal_follower"],
     "nthreads": 0,
     "figure_scale": 2,
 }
 
 
-def evaluation_config(cfg: dict | None, where: str = "evaluation") -> dict[str, Any]:
+def evaluation_config(cfg: dict | None, where: str = "evaluation", trajectories: dict | None = None) -> dict[str, Any]:
     out = dict(EVAL_DEFAULTS)
     out.update(cfg or {})
+    traj = trajectories or {}
+    for key, dflt in (("min_geodesic_m", 2.0), ("max_geodesic_m", 30.0), ("straight_ratio", 1.1)):
+        if out[key] is None:
+            out[key] = float(traj.get(key, dflt))
+        out[key] = float(out[key])
     for key in ("episodes_per_area", "max_steps"):
         if int(out[key]) < 1:
             raise EvaluationError(f"{where}.{key} = {out[key]!r}: must be a positive int")
         out[key] = int(out[key])
-    if not 0 <= float(out["min_geodesic"]) < float(out["max_geodesic"]):
-        raise EvaluationError(f"{where}.min_geodesic/max_geodesic: need 0 <= min < max (metres)")
+    if not 0 <= out["min_geodesic_m"] < out["max_geodesic_m"]:
+        raise EvaluationError(f"{where}.min_geodesic_m/max_geodesic_m: need 0 <= min < max (metres)")
     bad = [b for b in out["baselines"] if b not in BASELINES]
     if bad:
         raise EvaluationError(f"{where}.baselines: unknown {bad}; known: {sorted(BASELINES)}")
@@ -356,7 +362,8 @@ class World:
         min over the 3x3 cells around (x, y) of field(cell) + |p - cell centre|."""
         plan = self.plan
         d = math.hypot(x - gx, y - gy)
-        if d <= 1.5 * plan.resolution:
+        # In line of sight on the inflated map the straight segment is the shortest path.
+        if d <= 1.5 * plan.resolution or (d <= 3.0 and self.motion_valid(x, y, gx, gy)):
             return d
         f = self.field(gx, gy)
         r, c = plan.world_to_pixel(x, y)
@@ -369,10 +376,12 @@ class World:
         wx, wy = plan.pixel_to_world(rr, cc)
         return float(max(d, (f[rr, cc] + np.hypot(wx - x, wy - y)).min()))
 
-    def sample_episodes(self, n: int, seed: int, min_geodesic: float = 1.0, max_geodesic: float = 30.0) -> list["Episode"]:
+    def sample_episodes(self, n: int, seed: int, min_geodesic: float = 1.0, max_geodesic: float = 30.0,
+                        straight_ratio: float = 1.1) -> list["Episode"]:
         """Episodes as the trajectory stage draws its pairs (``planning.sample_pairs``), seeded."""
         if self._pl is not None:
-            eps = self._pl.sample_pairs(self.cmap, np.random.default_rng(seed), n, min_geodesic, max_geodesic)
+            eps = self._pl.sample_pairs(self.cmap, np.random.default_rng(seed), n, min_geodesic, max_geodesic,
+                                        straight_ratio=straight_ratio)
             pairs = [(e.start[0], e.start[1], e.start_yaw, e.goal[0], e.goal[1]) for e in eps]
         else:
             pairs = self.cmap.sample_pairs(n, seed, min_geodesic, max_geodesic)
@@ -391,8 +400,37 @@ class World:
 
 
 def make_trajectories_expert(cls, world: "World", goal):
-    """Adapter for :class:`indoornav.trajectories.ExpertPolicy` (filled in once it exists)."""
-    return cls(world.cmap, goal, world.space, **world.expert_options)
+    """:class:`indoornav.trajectories.ExpertPolicy` for ``goal``, guarded against turn oscillation."""
+    inner = cls(world.cmap, goal, world.space, success_distance=world.success_distance, **world.expert_options)
+    return UnstuckExpert(inner, GreedyExpert(world, goal, world.space, stop_distance=0.75 * world.success_distance))
+
+
+class UnstuckExpert:
+    """Wraps an expert; when it undoes its own last turn without moving (TURN_LEFT, TURN_RIGHT,
+    ... in place: aligned with its carrot but FORWARD blocked), the fallback expert decides the
+    step instead (it picks a heading whose forward step is valid and gets closest to the goal)."""
+
+    def __init__(self, inner, fallback):
+        self.inner = inner
+        self.fallback = fallback
+        self._last: tuple[float, float, int] | None = None
+        self.overrides = 0
+
+    def act(self, x, y, yaw) -> int:
+        a = int(self.inner.act(x, y, yaw))
+        last = self._last
+        if (
+            last is not None
+            and a in (TURN_LEFT, TURN_RIGHT)
+            and last[2] in (TURN_LEFT, TURN_RIGHT)
+            and a != last[2]
+            and abs(last[0] - x) < 1e-9
+            and abs(last[1] - y) < 1e-9
+        ):
+            a = int(self.fallback.act(x, y, yaw))
+            self.overrides += 1
+        self._last = (float(x), float(y), a)
+        return a
 
 
 @dataclass
@@ -761,13 +799,14 @@ def evaluate_area(
     n_episodes: int = 50,
     max_steps: int = 500,
     min_geodesic: float = 1.0,
-    max_geodesic: float = 1e9,
+    max_geodesic: float = 30.0,
+    straight_ratio: float = 1.1,
 ) -> tuple["pd.DataFrame", dict[str, Rollout]]:  # noqa: F821
     """Every policy on the same episodes of one area (seeded by ``derive_seed(seed, 'eval', area)``)."""
     import pandas as pd
 
     ep_seed = derive_seed(seed, "eval", world.area)
-    episodes = world.sample_episodes(n_episodes, ep_seed, min_geodesic, max_geodesic)
+    episodes = world.sample_episodes(n_episodes, ep_seed, min_geodesic, max_geodesic, straight_ratio)
     rollouts: dict[str, Rollout] = {}
     rows = []
     flags = None
@@ -789,10 +828,16 @@ def evaluate_area(
     return pd.DataFrame(rows), rollouts
 
 
-def load_world(floorplan_dir, robot_cfg: dict, actions_cfg: dict, area: str = "") -> World:
+def load_world(floorplan_dir, config: dict, area: str = "") -> World:
+    """The World of one area from its floor plan and the config's robot / actions / trajectories keys."""
     plan = FloorPlan.load(floorplan_dir)
-    space = ActionSpace(float(actions_cfg.get("forward_step", 0.25)), float(actions_cfg.get("turn_angle_deg", 10.0)))
-    return World(plan, float(robot_cfg.get("radius", 0.18)), space, float(actions_cfg.get("success_distance", 0.2)), area=area)
+    robot = config.get("robot") or {}
+    acts = config.get("actions") or {}
+    traj = config.get("trajectories") or {}
+    space = ActionSpace(float(acts.get("forward_step", 0.25)), float(acts.get("turn_angle_deg", 10.0)))
+    opts = {"lookahead": float(traj["lookahead_m"])} if "lookahead_m" in traj else {}
+    return World(plan, float(robot.get("radius", 0.18)), space, float(acts.get("success_distance", 0.2)), area=area,
+                 margin=float(traj.get("margin", 0.05)), expert_options=opts)
 
 
 def make_renderer(mesh_ply, mesh_labels, plan: FloorPlan, dataset_cfg: dict, robot_cfg: dict, nthreads: int = 0):
@@ -816,6 +861,7 @@ def evaluate_stage(
     out_dir: str | os.PathLike,
     config: dict,
     dataset: str,
+    renderer_factory: Callable | None = None,
 ) -> dict:
     """The ``evaluate`` rule.
 
@@ -827,13 +873,12 @@ def evaluate_stage(
 
     from .learning import LearnedPolicy
 
-    ecfg = evaluation_config(config.get("evaluation"))
+    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
     seed = int(config.get("seed", 0))
     dcfg = (config.get("datasets") or {}).get(dataset)
     if dcfg is None:
         raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the online renders)")
     robot = config.get("robot") or {}
-    acts = config.get("actions") or {}
     lcfg = config.get("learning") or {}
     device = str(lcfg.get("device", "auto"))
     out_dir = Path(out_dir)
@@ -841,12 +886,16 @@ def evaluate_stage(
     frames = []
     summary: dict[str, Any] = {"dataset": dataset, "seed": seed, "areas": {}, "versions": versions(), "config": ecfg}
     for area, files in sorted(areas.items()):
-        world = load_world(files["floorplan"], robot, acts, area)
-        renderer = make_renderer(files["mesh"], files["labels"], world.plan, dcfg, robot, int(ecfg["nthreads"]))
+        world = load_world(files["floorplan"], config, area)
+        if renderer_factory is not None:
+            renderer = renderer_factory(world.plan, dcfg, robot, files)
+        else:
+            renderer = make_renderer(files["mesh"], files["labels"], world.plan, dcfg, robot, int(ecfg["nthreads"]))
         pols: list[Policy] = [BASELINES[b]() for b in ecfg["baselines"]]
         pols += [NetworkPolicy(lp, name) for name, lp in learned.items()]
         df, rollouts = evaluate_area(
-            world, pols, seed, renderer, ecfg["episodes_per_area"], ecfg["max_steps"], ecfg["min_geodesic"], ecfg["max_geodesic"]
+            world, pols, seed, renderer, ecfg["episodes_per_area"], ecfg["max_steps"],
+            ecfg["min_geodesic_m"], ecfg["max_geodesic_m"], ecfg["straight_ratio"],
         )
         write_parquet_atomic(df, out_dir / f"{area}.parquet", metadata={"seed": seed, "area": area, "versions": versions()})
         main = next(iter(learned), None)
