@@ -219,3 +219,58 @@ def test_train_stage_rejects_test_area_frames(tmp_path):
     p = make_shard(tmp_path, n_paths=1, steps=3, area="Area_3")
     with pytest.raises(LearningError, match="Area_3"):
         train_stage([p], tmp_path / "m" / "checkpoint.pt", TINY, dict(FAST, epochs=1), seed=0)
+
+
+def test_dagger_then_closed_loop_evaluation(shard, tmp_path):
+    """BC -> DAgger in the training area -> both evaluated with the baselines on a held-out area,
+    twice: same bytes."""
+    from indoornav.evaluation import dagger_stage, evaluate_stage
+    from indoornav.io import read_png
+    from indoornav.rendering import CameraSpec
+
+    bc = tmp_path / "models" / "bc" / "checkpoint.pt"
+    train_stage([shard], bc, TINY, dict(FAST, epochs=3), seed=0)
+    plan = two_room_plan(resolution=0.1)
+    maps = {}
+    for a in ("Area_1", "Area_3"):
+        plan.save(tmp_path / "fp" / a)
+        maps[a] = {"floorplan": str(tmp_path / "fp" / a)}
+
+    def factory(plan, dcfg, robot, files):
+        return PlanRaycastRenderer(plan, CameraSpec(dcfg["width"], dcfg["height"], dcfg["fov_deg"], robot["camera_height"]))
+
+    config = {
+        "seed": 3,
+        "robot": {"radius": 0.18, "camera_height": 0.8},
+        "actions": {"forward_step": 0.25, "turn_angle_deg": 10.0, "success_distance": 0.2},
+        "trajectories": {"margin": 0.05, "min_geodesic_m": 1.0, "max_geodesic_m": 3.0},
+        "datasets": {"tiny": {"width": 24, "height": 24, "fov_deg": 90.0}},
+        "learning": dict(FAST, train_areas=["Area_1"], test_areas=["Area_3"],
+                         dagger={"enabled": True, "rounds": 1, "episodes_per_round": 3, "beta": 0.5, "epochs": 1,
+                                 "max_steps": 30}),
+        "evaluation": {"episodes_per_area": 3, "max_steps": 80},
+    }
+    dg = tmp_path / "models" / "bc_dagger" / "checkpoint.pt"
+    ck = dagger_stage([shard], bc, dg, {"Area_1": maps["Area_1"]}, config, "tiny", "bc", renderer_factory=factory)
+    info = ck["meta"]["rounds"][0]
+    assert info["new_states"] > 0 and info["total_states"] == len(load_frames([shard], ["depth"])) + info["new_states"]
+    assert ck["dataset_hash"] != load_checkpoint(bc)["dataset_hash"]
+    assert [r["stage"] for r in ck["metrics"]] == ["bc"] * 3 + ["dagger0"]
+    with pytest.raises(LearningError, match="Area_3"):
+        dagger_stage([shard], bc, tmp_path / "x" / "checkpoint.pt", {"Area_3": maps["Area_3"]}, config, "tiny",
+                     renderer_factory=factory)
+
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"eval{k}"
+        summary = evaluate_stage({"bc": bc, "dagger": dg}, {"Area_3": maps["Area_3"]}, out, config, "tiny",
+                                 renderer_factory=factory)
+        outs.append(out)
+    df = pd.read_parquet(outs[0] / "Area_3.parquet")
+    assert set(df.policy) == {"expert", "random", "forward_only", "goal_follower", "bc", "dagger"}
+    assert len(df) == 3 * 6 and (df.groupby("policy").size() == 3).all()
+    assert set(summary["all"]) == set(df.policy)
+    assert summary["all"]["expert"]["success"] == 1.0
+    assert read_png(outs[0] / "Area_3.png").ndim == 3
+    for name in ("Area_3.parquet", "Area_3.png"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name

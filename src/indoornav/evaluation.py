@@ -881,6 +881,10 @@ def evaluate_stage(
     robot = config.get("robot") or {}
     lcfg = config.get("learning") or {}
     device = str(lcfg.get("device", "auto"))
+    if int(lcfg.get("num_threads") or 0) > 0:
+        import torch
+
+        torch.set_num_threads(int(lcfg["num_threads"]))
     out_dir = Path(out_dir)
     learned = {name: LearnedPolicy.from_checkpoint(p, device) for name, p in checkpoints.items()}
     frames = []
@@ -1002,3 +1006,102 @@ def expert_frames(world: World, renderer, n_episodes: int, seed: int, modalities
     eps = world.sample_episodes(n_episodes, derive_seed(seed, "expert_frames", world.area))
     ro = simulate(world, eps, ExpertPolicyAdapter(), seed, renderer, max_steps, label_expert=True, beta=1.0, record_modalities=modalities)
     return samples_to_frames(ro.samples, world.area or "area", "expert"), ro
+
+
+# ----------------------------------------------------------------------------------------
+# DAgger
+# ----------------------------------------------------------------------------------------
+
+
+def dagger_stage(
+    frames: Sequence[str | os.PathLike],
+    bc_checkpoint: str | os.PathLike,
+    out_checkpoint: str | os.PathLike,
+    areas: dict[str, dict[str, str]],
+    config: dict,
+    dataset: str,
+    model_name: str = "",
+    renderer_factory: Callable | None = None,
+) -> dict:
+    """DAgger (Ross et al. 2011) from a behaviour-cloning checkpoint, in the *training* areas.
+
+    Each round rolls the current policy out on fresh episodes of every training area
+    (``learning.dagger.episodes_per_round`` in all), executing the expert's action instead with
+    probability ``beta ** (round + 1)``, labels every visited state with the expert's action
+    (``ExpertPolicy.act`` from that pose), renders it, adds it to the training set and fine-tunes
+    the current weights for ``learning.dagger.epochs`` epochs. Writes the final checkpoint,
+    metrics.csv (all BC and DAgger epochs) and curve.png beside ``out_checkpoint``.
+    """
+    from .learning import (
+        FrameArrays,
+        LearnedPolicy,
+        LearningError,
+        finish_outputs,
+        learning_config,
+        load_checkpoint,
+        load_frames,
+        model_config,
+        train_policy,
+    )
+
+    seed = int(config.get("seed", 0))
+    lcfg = learning_config(config.get("learning"))
+    dag = lcfg["dagger"]
+    bc = load_checkpoint(bc_checkpoint)
+    mcfg = model_config(bc["model_config"])
+    dcfg = (config.get("datasets") or {}).get(dataset)
+    if dcfg is None:
+        raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the DAgger renders)")
+    leak = sorted(set(areas) & set(lcfg["test_areas"]))
+    if leak:
+        raise LearningError(f"DAgger areas include test areas {leak} (learning.test_areas); use learning.train_areas only")
+    robot = config.get("robot") or {}
+    out_checkpoint = Path(out_checkpoint)
+    out_dir = out_checkpoint.parent
+    data = load_frames(frames, mcfg["modalities"])
+    state = bc["model_state"]
+    policy = LearnedPolicy(bc, str(lcfg["device"]))
+    history = [dict(r, stage="bc") for r in bc["metrics"]]
+    worlds, renderers = {}, {}
+    for area, files in sorted(areas.items()):
+        worlds[area] = load_world(files["floorplan"], config, area)
+        if renderer_factory is not None:
+            renderers[area] = renderer_factory(worlds[area].plan, dcfg, robot, files)
+        else:
+            renderers[area] = make_renderer(files["mesh"], files["labels"], worlds[area].plan, dcfg, robot)
+    n_areas = max(1, len(areas))
+    per_area = max(1, int(math.ceil(int(dag["episodes_per_round"]) / n_areas)))
+    rounds_info = []
+    ck = bc
+    for rnd in range(int(dag["rounds"])):
+        beta = float(dag["beta"]) ** (rnd + 1)
+        new_parts: list[FrameArrays] = []
+        succ = []
+        for area in sorted(areas):
+            w = worlds[area]
+            eps = w.sample_episodes(per_area, derive_seed(seed, "dagger", area, rnd), float(dag.get("min_geodesic_m", 1.0)),
+                                    float((config.get("trajectories") or {}).get("max_geodesic_m", 30.0)))
+            ro = simulate(w, eps, NetworkPolicy(policy, "dagger"), derive_seed(seed, "dagger", area, rnd, "mix"),
+                          renderers[area], int(dag["max_steps"]), label_expert=True, beta=beta,
+                          record_modalities=tuple(mcfg["modalities"]))
+            new_parts.append(samples_to_frames(ro.samples, area, f"dagger{rnd}"))
+            succ += [r["success"] for r in ro.records]
+        new = FrameArrays.concatenate(new_parts)
+        data = FrameArrays.concatenate([data, new])
+        info = {"round": rnd, "beta": beta, "new_states": len(new), "total_states": len(data),
+                "rollout_success": float(np.mean(succ)) if succ else None}
+        log.info("DAgger round %d: %s", rnd, info)
+        ck = train_policy(data, out_dir / f"round_{rnd}", mcfg, lcfg, seed, epochs=int(dag["epochs"]), init_state=state,
+                          tag=f"dagger{rnd}", extra_meta={"dataset": dataset, "model": model_name})
+        state = ck["model_state"]
+        policy = LearnedPolicy(ck, str(lcfg["device"]))
+        e0 = len(history)
+        history += [dict(r, epoch=e0 + i, stage=f"dagger{rnd}") for i, r in enumerate(ck["metrics"])]
+        info["val_acc"] = ck["metrics"][-1]["val_acc"] if ck["metrics"] else None
+        rounds_info.append(info)
+    final = dict(ck)
+    final["metrics"] = history
+    final["meta"] = {"dataset": dataset, "model": model_name, "variant": "dagger", "rounds": rounds_info,
+                     "bc_dataset_hash": bc["dataset_hash"], "areas": sorted(areas)}
+    finish_outputs(final, out_dir, out_checkpoint)
+    return final

@@ -67,7 +67,8 @@ LEARNING_DEFAULTS: dict[str, Any] = {
     "weight_decay": 1e-5,
     "device": "auto",
     "num_threads": 0,
-    "dagger": {"enabled": False, "rounds": 2, "episodes_per_round": 40, "beta": 0.5, "epochs": 4, "max_steps": 300},
+    "dagger": {"enabled": False, "rounds": 2, "episodes_per_round": 40, "beta": 0.5, "epochs": 4, "max_steps": 300,
+               "min_geodesic_m": 1.0},
 }
 
 

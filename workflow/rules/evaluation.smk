@@ -1,0 +1,60 @@
+# Closed-loop evaluation on the held-out areas (learning.test_areas): the BC policy, the DAgger
+# policy when enabled, and the baselines (expert, random, forward-only, goal follower) on the
+# same seeded episodes per area.
+
+
+def test_areas():
+    return list(learning_cfg().get("test_areas", ["Area_3"]))
+
+
+def eval_checkpoints(wildcards):
+    d = f"results/models/{wildcards.dataset}"
+    out = {"bc": f"{d}/{wildcards.model}/checkpoint.pt"}
+    if dagger_enabled():
+        out["dagger"] = f"{d}/{wildcards.model}_dagger/checkpoint.pt"
+    return out
+
+
+def eval_outputs(dataset, model):
+    d = f"results/eval/{dataset}/{model}"
+    return [f"{d}/summary.json"] + [f"{d}/{a}.parquet" for a in test_areas()] + [f"{d}/{a}.png" for a in test_areas()]
+
+
+rule evaluate:
+    """Every policy on the same episodes of each test area; PointNav metrics, summary, figure."""
+    input:
+        unpack(eval_checkpoints),
+        maps=area_map_files(test_areas()),
+    output:
+        summary="results/eval/{dataset}/{model}/summary.json",
+        tables=expand("results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()),
+        figures=report(
+            expand("results/eval/{{dataset}}/{{model}}/{area}.png", area=test_areas()),
+            category="Evaluation",
+            labels={"dataset": "{dataset}", "model": "{model}"},
+        ),
+    params:
+        areas=test_areas(),
+        config=config,
+        policies=lambda wc: list(eval_checkpoints(wc)),
+    log:
+        "logs/evaluate/{dataset}/{model}.log",
+    benchmark:
+        "benchmarks/evaluate/{dataset}/{model}.tsv"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=120,
+        gpu=uses_gpu(),
+    script:
+        "../scripts/evaluate.py"
+
+
+EXTRA_TARGETS.append(
+    lambda: [
+        f
+        for ds in config.get("default_datasets", DATASETS)
+        for m in config.get("default_models", MODELS)
+        for f in eval_outputs(ds, m)
+    ]
+)
