@@ -309,8 +309,8 @@ def test_shard_frames_table_and_projection(area_dir, tmp_path):
     for row in fr.itertuples():
         K = np.array([[row.fx, 0, row.cx], [0, row.fy, row.cy], [0, 0, 1]])
         Rt = np.asarray(row.world_to_camera).reshape(3, 4)
-        depth = read_png(out / row.depth_file).astype(np.float64) / 1000.0
-        sem = read_png(out / row.semantic_file)
+        depth = read_png(out / row.depth).astype(np.float64) / 1000.0
+        sem = read_png(out / row.semantic)
         fwd = np.array([math.cos(row.yaw), math.sin(row.yaw)])
         # the point on the wall straight ahead, 0.3 m above the camera
         for ax, val in ((0, LX), (0, 0.0), (1, LY), (1, 0.0)):
@@ -345,12 +345,32 @@ def test_shard_is_deterministic_and_replaces_stale_frames(area_dir, tmp_path):
     _render(area_dir, a, k=1)
     _render(area_dir, b, k=1)
     fa = pd.read_parquet(a / "frames.parquet")
-    for col in ("rgb_file", "depth_file", "semantic_file"):
+    for col in ("rgb", "depth", "semantic"):
         for f in fa[col]:
             assert sha256_file(a / f) == sha256_file(b / f)
     assert sha256_file(a / "frames.parquet") == sha256_file(b / "frames.parquet")
     # re-rendering with fewer keyframes removes the frames that are no longer listed
     _render(area_dir, a, k=3, mods=("depth",))
     fa2 = pd.read_parquet(a / "frames.parquet")
-    assert sorted(p.name for p in (a / "depth").iterdir()) == sorted(f.split("/")[1] for f in fa2.depth_file)
+    assert sorted(p.name for p in (a / "depth").iterdir()) == sorted(f.split("/")[1] for f in fa2.depth)
     assert not (a / "rgb").exists()
+
+
+def test_frame_strip_and_summary(area_dir, tmp_path):
+    from indoornav.classes import CLASS_COLORS
+    from indoornav.rendering import frame_strip, summarize_renders
+
+    out = tmp_path / "Area_T" / "000"
+    _render(area_dir, out, k=1)
+    fr = pd.read_parquet(out / "frames.parquet")
+    img = frame_strip(out, path_id=0, n=4, scale=1)
+    # 3 modality rows of 24 px (+2 px border each side), 4 tiles of 32 px (+4)
+    assert img.shape == (3 * 28, 4 * 36, 3) and img.dtype == np.uint8
+    # the semantic row shows class colours of classes present in the box
+    sem_row = img[2 * 28 + 2 : 3 * 28 - 2, 2:34].reshape(-1, 3)
+    pal = {tuple(CLASS_COLORS[p[3]]) for p in PLANES}
+    assert {tuple(c) for c in np.unique(sem_row, axis=0)} <= pal
+    turn = frame_strip(out, path_id=0, n=8, which="turn", scale=1)
+    assert turn.shape[1] == 4 * 36  # 3 turn steps + the first pose after it
+    s = summarize_renders([out / "frames.parquet"], tmp_path / "summary.json", dataset="t")
+    assert s["frames"] == len(fr) and s["areas"]["Area_T"]["paths"] == 2

@@ -177,8 +177,8 @@ class Renderer:
         W, H = camera.width, camera.height
         u = (np.arange(W, dtype=np.float64) - camera.cx) / camera.fx
         v = (np.arange(H, dtype=np.float64) - camera.cy) / camera.fy
-        uu, vv = np.meshgrid(u, v)
-        self._dirs_cam = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)  # (HW, 3)
+        self._ray_a = u.astype(np.float32)  # camera x / z per column
+        self._ray_b = v.astype(np.float32)  # camera y / z per row
         # Per-face shaded corner colours: c0, c1 - c0, c2 - c0 (float32, 0..255).
         l = np.asarray(light_dir, np.float64)
         l = l / np.linalg.norm(l)
@@ -186,9 +186,17 @@ class Renderer:
         self.face_shade = (ambient + diffuse * np.abs(n @ l)).astype(np.float32)
         col = mesh.vertex_colors.astype(np.float32)[mesh.triangles]  # (M, 3 corners, 3)
         col *= self.face_shade[:, None, None]
-        self._c0 = np.ascontiguousarray(col[:, 0])
-        self._e1 = np.ascontiguousarray(col[:, 1] - col[:, 0])
-        self._e2 = np.ascontiguousarray(col[:, 2] - col[:, 0])
+        # One row per face (plus a zero row for "no hit"): c0 + 0.5 (rounding), c1 - c0, c2 - c0.
+        tab = np.zeros((mesh.n_faces + 1, 3, 3), np.float32)
+        tab[:-1, 0] = col[:, 0] + 0.5
+        tab[:-1, 1] = col[:, 1] - col[:, 0]
+        tab[:-1, 2] = col[:, 2] - col[:, 0]
+        self._col_tab = tab
+        # Faces of one colour (most meshes: tiles, S3DIS materials) skip the interpolation.
+        flat = (np.abs(tab[:, 1:]).max(axis=(1, 2)) == 0.0)
+        self._flat = flat  # sentinel row counts as flat (black)
+        self._flat_rgb = np.floor(tab[:, 0]).clip(0, 255).astype(np.uint8)
+        self._all_flat = bool(flat.all())
         # Lookup tables with a sentinel entry at index M for "no hit".
         m = mesh.n_faces
         self._cls = np.append(mesh.face_cls, np.uint8(SEMANTIC_NONE)).astype(np.uint8)
@@ -218,16 +226,26 @@ class Renderer:
         return p
 
     def rays(self, poses: np.ndarray, camera_z=None) -> np.ndarray:
-        """The (N, H, W, 6) float32 rays of the views (origin, direction with camera z = 1)."""
-        Rt = self.extrinsics(poses, camera_z)
-        R = Rt[:, :, :3]
-        C = -np.einsum("nji,nj->ni", R, Rt[:, :, 3])  # C = -R^T t
-        n, hw = len(Rt), len(self._dirs_cam)
-        out = np.empty((n, hw, 6), np.float32)
-        out[:, :, :3] = C[:, None, :]
-        # world dir = R^T d_cam  ->  d_cam @ R
-        out[:, :, 3:] = np.einsum("pk,nkj->npj", self._dirs_cam, R)
-        return out.reshape(n, self.camera.height, self.camera.width, 6)
+        """The (N, H, W, 6) float32 rays of the views (origin, direction with camera z = 1).
+
+        With yaw only, the world direction of camera ray (a, b, 1) is
+        ``a * right + b * down + forward`` = (a sin + cos, -a cos + sin, -b).
+        """
+        poses = self._check_poses(poses)
+        n = len(poses)
+        z = np.broadcast_to(np.asarray(self.camera_z if camera_z is None else camera_z, np.float64), (n,))
+        H, W = self.camera.height, self.camera.width
+        c = np.cos(poses[:, 2]).astype(np.float32)[:, None, None]
+        s = np.sin(poses[:, 2]).astype(np.float32)[:, None, None]
+        a = self._ray_a[None, None, :]  # (1, 1, W)
+        out = np.empty((n, H, W, 6), np.float32)
+        out[..., 0] = poses[:, 0].astype(np.float32)[:, None, None]
+        out[..., 1] = poses[:, 1].astype(np.float32)[:, None, None]
+        out[..., 2] = z.astype(np.float32)[:, None, None]
+        out[..., 3] = a * s + c
+        out[..., 4] = c * -a + s
+        out[..., 5] = -self._ray_b[None, :, None]
+        return out
 
     # -- rendering --------------------------------------------------------------------
     def cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
@@ -269,25 +287,32 @@ class Renderer:
 
     def _shade(self, hit: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> None:
         t = hit["t_hit"]
-        ok = np.isfinite(t)
-        prim = hit["primitive_ids"].astype(np.int64)
-        prim[~ok] = self._n_faces  # sentinel
+        # Misses carry INVALID_ID (2^32 - 1): clamping maps them onto the sentinel row.
+        prim = np.minimum(hit["primitive_ids"], np.uint32(self._n_faces))
         if "depth" in out:
-            out["depth"][...] = np.where(ok, t, 0.0)
+            d = out["depth"]
+            d[...] = t
+            d[~np.isfinite(t)] = 0.0
         if "semantic" in out:
-            out["semantic"][...] = self._cls[prim]
+            np.take(self._cls, prim, out=out["semantic"])
         if "instance" in out:
-            out["instance"][...] = self._inst[prim]
+            np.take(self._inst, prim, out=out["instance"])
         if "room" in out:
-            out["room"][...] = self._room[prim]
+            np.take(self._room, prim, out=out["room"])
         if "rgb" in out:
-            p = prim[ok]
-            uv = hit["primitive_uvs"][ok]
-            c = self._c0[p] + uv[:, 0:1] * self._e1[p] + uv[:, 1:2] * self._e2[p]
-            rgb = np.zeros(t.shape + (3,), np.uint8)
-            rgb[ok] = np.clip(c + 0.5, 0, 255).astype(np.uint8)
-            out["rgb"][...] = rgb
-
+            rgb_out = out["rgb"]
+            np.take(self._flat_rgb, prim, axis=0, out=rgb_out)
+            if not self._all_flat:
+                sel = ~np.take(self._flat, prim)
+                if sel.any():
+                    p = prim[sel]
+                    tab = np.take(self._col_tab, p, axis=0)  # (k, 3, 3)
+                    uv = hit["primitive_uvs"][sel]
+                    rgb = tab[:, 0, :]
+                    rgb += uv[:, 0:1] * tab[:, 1, :]
+                    rgb += uv[:, 1:2] * tab[:, 2, :]
+                    np.clip(rgb, 0.0, 255.0, out=rgb)
+                    rgb_out[sel] = rgb.astype(np.uint8)  # truncating c + 0.5 rounds
 
 # ----------------------------------------------------------------------------------------
 # Encoding for files
@@ -606,7 +631,7 @@ def render_shard(
         "goal_y": pa.array(fr["goal_y"].to_numpy(np.float64)),
     }
     for m in dataset.modalities:
-        cols[f"{m}_file"] = pa.array(files[m], pa.string())
+        cols[m] = pa.array(files[m], pa.string())  # file name relative to the shard dir
     for k in ("fx", "fy", "cx", "cy"):
         cols[k] = pa.array(np.full(n, getattr(cam, k)))
     cols["world_to_camera"] = pa.array(list(Rt.reshape(n, 12)), pa.list_(pa.float64(), 12))
@@ -632,3 +657,130 @@ def render_shard(
     if log is not None:
         log.info("%s: done, %d frames in %.2f s, %.1f frames/s", label, n, seconds, fps)
     return {"frames": n, "steps": int(len(df)), "seconds": seconds, "fps": fps}
+
+
+# ----------------------------------------------------------------------------------------
+# Pictures and summaries
+# ----------------------------------------------------------------------------------------
+
+
+def colorize_depth(depth_m: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
+    """Depth (metres, 0 = no hit) as RGB with OpenCV's TURBO map; no hit is black."""
+    import cv2
+
+    d = np.asarray(depth_m, np.float32)
+    u8 = np.clip(d / max_depth * 255.0, 0, 255).astype(np.uint8)
+    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_TURBO)[..., ::-1].copy()
+    rgb[d <= 0] = 0
+    return rgb
+
+
+def colorize_semantic(sem: np.ndarray) -> np.ndarray:
+    """Class ids as RGB with :data:`indoornav.classes.CLASS_COLORS`; 255 (no hit) is black."""
+    from .classes import CLASS_COLORS
+
+    pal = np.zeros((256, 3), np.uint8)
+    pal[: len(CLASS_COLORS)] = np.array(CLASS_COLORS, np.uint8)
+    return pal[np.asarray(sem, np.uint8)]
+
+
+def frame_strip(
+    shard_dir,
+    path_id: int | None = None,
+    n: int = 8,
+    modalities: Sequence[str] = ("rgb", "depth", "semantic"),
+    which: str = "path",
+    scale: int = 2,
+    max_depth: float = 10.0,
+) -> np.ndarray:
+    """One RGB picture of frames of a path: a row per modality, ``n`` frames left to right.
+
+    ``which="path"``: frames evenly spread over the whole path (the paper's Figure 7);
+    ``which="turn"``: the initial turn in place (Figure 6). ``path_id`` None picks the shard's
+    longest path (by frames). Each tile is labelled with its step and action.
+    """
+    import cv2
+    import pandas as pd
+    from pathlib import Path
+
+    from .actions import ACTIONS
+    from .io import read_png
+
+    shard_dir = Path(shard_dir)
+    df = pd.read_parquet(shard_dir / "frames.parquet")
+    if len(df) == 0:
+        raise RenderError(f"{shard_dir}/frames.parquet: no frames to draw")
+    mods = [m for m in modalities if m in df.columns]
+    if not mods:
+        raise RenderError(f"{shard_dir}/frames.parquet: none of the modalities {list(modalities)} were rendered")
+    if path_id is None:
+        counts = df.groupby("path_id").size()
+        path_id = int(counts.idxmax())
+    g = df[df.path_id == path_id].sort_values("step").reset_index(drop=True)
+    if len(g) == 0:
+        raise RenderError(f"{shard_dir}/frames.parquet: no frames of path_id {path_id}")
+    if which == "turn":
+        t = int((g["behavior"].astype(str) == "turn_in_place").cumprod().sum())
+        g = g.iloc[: max(1, t + 1)]
+    elif which != "path":
+        raise RenderError(f"frame_strip: which = {which!r}; expected 'path' or 'turn'")
+    idx = np.unique(np.linspace(0, len(g) - 1, num=min(n, len(g))).round().astype(int))
+    rows = []
+    for m in mods:
+        tiles = []
+        for i in idx:
+            img = read_png(shard_dir / g.loc[i, m])
+            if m == "depth":
+                img = colorize_depth(png_from_depth(img), max_depth)
+            elif m == "semantic":
+                img = colorize_semantic(img)
+            elif m in ("instance", "room"):
+                img = colorize_semantic((img.astype(np.int64) * 37 % 251).astype(np.uint8))
+            img = cv2.resize(img, (img.shape[1] * scale, img.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+            if m == mods[0]:
+                label = f"{int(g.loc[i, 'step'])} {ACTIONS[int(g.loc[i, 'action'])] if 0 <= int(g.loc[i, 'action']) < len(ACTIONS) else ''}"
+                img = np.ascontiguousarray(img)
+                cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2, cv2.LINE_AA)
+                cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(np.pad(img, ((2, 2), (2, 2), (0, 0)), constant_values=255))
+        rows.append(np.concatenate(tiles, axis=1))
+    return np.concatenate(rows, axis=0)
+
+
+def save_frame_strip(shard_dir, out_path, **kw) -> None:
+    from .io import write_png_atomic
+
+    write_png_atomic(out_path, frame_strip(shard_dir, **kw))
+
+
+def summarize_renders(frames_paths: Sequence, out_json, dataset: str | None = None) -> dict:
+    """Frames per area and shard of one dataset, with the camera; written as JSON (deterministic)."""
+    from pathlib import Path
+
+    import pyarrow.parquet as pq
+
+    from .io import read_parquet_metadata, write_json_atomic
+
+    per_area: dict[str, dict] = {}
+    camera = None
+    for p in sorted(str(p) for p in frames_paths):
+        p = Path(p)
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: frames index missing (run the render rule for this shard)")
+        meta = read_parquet_metadata(p)
+        t = pq.read_table(p, columns=["path_id"])
+        a = per_area.setdefault(str(meta.get("area", p.parent.parent.name)), {"frames": 0, "paths": 0, "shards": {}})
+        n_paths = len(set(t.column("path_id").to_pylist()))
+        a["frames"] += t.num_rows
+        a["paths"] += n_paths
+        a["shards"][str(meta.get("shard", p.parent.name))] = {"frames": t.num_rows, "paths": n_paths,
+                                                             "steps": meta.get("n_steps")}
+        camera = camera or meta.get("camera")
+    out = {
+        "dataset": dataset,
+        "frames": sum(a["frames"] for a in per_area.values()),
+        "areas": per_area,
+        "camera": camera,
+    }
+    write_json_atomic(out_json, out)
+    return out

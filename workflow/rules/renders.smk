@@ -1,0 +1,93 @@
+# Camera views along the expert trajectories (paper section 6, "very slow" in Blender): one job
+# per trajectory shard and dataset variant, ray cast on the CPU (Embree) over the area's mesh.
+
+
+def render_datasets():
+    """Dataset variants the default target renders (config default_datasets, else all)."""
+    return list(config.get("default_datasets") or DATASETS)
+
+
+def render_frames(dataset):
+    return [
+        f"results/renders/{dataset}/{a}/{s}/frames.parquet" for a in AREAS for s in SHARDS
+    ]
+
+
+rule render:
+    """Keyframes of one shard: rgb/depth/semantic PNGs in the shard folder, then frames.parquet (written last)."""
+    input:
+        steps="results/trajectories/{area}/{shard}.parquet",
+        mesh="results/scenes/{area}/mesh.ply",
+        labels="results/scenes/{area}/mesh_labels.parquet",
+        floorplan="results/floorplans/{area}/floorplan.yaml",
+        floorplan_png="results/floorplans/{area}/floorplan.png",
+    output:
+        frames="results/renders/{dataset}/{area}/{shard}/frames.parquet",
+    params:
+        dataset=lambda wc: config["datasets"][wc.dataset],
+        camera_height=config["robot"]["camera_height"],
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/renders/{dataset}/{area}/{shard}.log",
+    benchmark:
+        "benchmarks/renders/{dataset}/{area}/{shard}.tsv"
+    threads: 2
+    resources:
+        mem_mb=3000,
+        runtime=60,
+    script:
+        "../scripts/render.py"
+
+
+rule render_summary:
+    """A dataset variant as one target: frames per area and shard, and its camera."""
+    input:
+        frames=lambda wc: render_frames(wc.dataset),
+    output:
+        "results/renders/{dataset}/summary.json",
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/renders/{dataset}/summary.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/render.py"
+
+
+rule render_strip:
+    """Frames of the longest path of an area's first shard, a row per modality (paper Figs 6 and 7)."""
+    input:
+        frames=lambda wc: f"results/renders/{wc.dataset}/{wc.area}/{SHARDS[0]}/frames.parquet",
+    output:
+        path=report(
+            "results/renders/{dataset}/{area}/strip.png",
+            category="Renders",
+            labels={"dataset": "{dataset}", "area": "{area}", "frames": "along the path"},
+        ),
+        turn=report(
+            "results/renders/{dataset}/{area}/strip_turn.png",
+            category="Renders",
+            labels={"dataset": "{dataset}", "area": "{area}", "frames": "initial turn"},
+        ),
+    params:
+        n=8,
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/renders/{dataset}/{area}/strip.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/render.py"
+
+
+EXTRA_TARGETS.append(
+    lambda: [f"results/renders/{d}/summary.json" for d in render_datasets()]
+    + [f"results/renders/{d}/{a}/strip.png" for d in render_datasets() for a in AREAS]
+)
