@@ -12,6 +12,10 @@ configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 include: "workflow/rules/common.smk"
 include: "workflow/rules/scenes.smk"
 include: "workflow/rules/floorplans.smk"
+include: "workflow/rules/trajectories.smk"
+include: "workflow/rules/renders.smk"
+include: "workflow/rules/learning.smk"
+include: "workflow/rules/evaluation.smk"
 
 
 rule all:
