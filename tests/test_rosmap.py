@@ -180,4 +180,4 @@ def test_convert_ros_map_runs_the_floorplan_builder(tmp_path):
     rebuilt = build_floorplan(tmp_path / "scene" / "points.parquet", tmp_path / "scene" / "rooms.csv", FloorPlanParams())
     # Walls are zero-thickness quads on cell edges, so the rebuilt plan loses about one cell
     # ring along each wall; the rest must agree.
-    assert floorplan_agreement(plan, rebuilt)["iou"] >= 0.8
+    assert floorplan_agreement(plan, rebuilt)["iou"] >= 0.88
