@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="seed (default: the config's seed)")
     p.add_argument("--yaw", type=float, default=None, help="initial yaw in radians (default: seeded random)")
     p.set_defaults(func=cmd_plan)
+    from .cli_workflow import add_subcommands
+
+    add_subcommands(sub)
     return ap
 
 
