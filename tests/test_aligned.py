@@ -152,3 +152,28 @@ def test_area_folder_and_points_inputs(tmp_path):
     with pytest.warns(AlignedWarning):
         rep = detect_aligned_points(tmp_path / "points.parquet")
     assert rep.suspected and rep.n_rooms == 4
+
+
+def test_synthetic_area_raw_passes_and_rotated_rooms_fail():
+    """On the synthetic office floor: the rooms as generated fit; each room turned about its
+    own centre (as the Aligned_Version does) does not."""
+    synth = pytest.importorskip("indoornav.scenes.synthetic")
+    from indoornav.classes import CLASS_ID
+
+    params = synth.SyntheticParams(width_range=(20.0, 22.0), depth_range=(12.0, 14.0), density=150.0)
+    area = synth.generate_area("Area_1", seed=5, params=params)
+    rooms = {}
+    for name in area.room_names():
+        floor, doors, other = [], [], []
+        for key, chunks in synth.sample_room_points(area, name, seed=5).items():
+            cname = key.rsplit("_", 1)[0]
+            xy = np.concatenate([c[0][:, :2] for c in chunks])
+            (floor if cname == "floor" else doors if cname == "door" else other).append(xy)
+        rooms[name] = {"floor": np.concatenate(floor), "doors": doors, "other": np.concatenate(other)}
+    assert sum(len(r["doors"]) for r in rooms.values()) >= 4
+    rep = detect_aligned(rooms, warn=False)
+    assert not rep.suspected, rep
+    angles = np.random.default_rng(0).uniform(20, 70, len(rooms)) * np.random.default_rng(1).choice([-1, 1], len(rooms))
+    turned = {n: rotate_room(r, a) for (n, r), a in zip(sorted(rooms.items()), angles)}
+    rep = detect_aligned(turned, warn=False)
+    assert rep.suspected and len(rep.overlapping_pairs) >= 2, rep

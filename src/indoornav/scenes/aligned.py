@@ -14,7 +14,12 @@ open onto nothing, and an area floor plan built from it is wrong. Use the raw ve
   ``overlap_min_area`` square metres or more, is flagged;
 * **doors that meet no other room**: a door instance whose centroid has no point of another
   room within ``door_reach`` metres. Outer doors legitimately meet nothing, so this only
-  counts when more than ``unmatched_door_fraction`` of at least ``min_doors`` doors do.
+  counts when more than ``unmatched_door_fraction`` of at least ``min_doors`` doors do. The
+  default reach (1 m) allows for doors annotated in one room only, whose centre lies half a
+  door width from the other room's door jambs.
+
+Limits: a room turned by a few degrees overlaps its neighbours by slivers that the one-cell
+erosion hides; such rooms are found only through their doors, if at all.
 
 It returns an :class:`AlignedReport` with a warning text (also issued as a Python warning
 and logged when ``warn=True``). Inputs: a mapping room name -> points (see
@@ -82,7 +87,7 @@ def detect_aligned(
     resolution: float = 0.1,
     overlap_threshold: float = 0.02,
     overlap_min_area: float = 0.25,
-    door_reach: float = 0.5,
+    door_reach: float = 1.0,
     unmatched_door_fraction: float = 0.5,
     min_doors: int = 4,
     warn: bool = True,
