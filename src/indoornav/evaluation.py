@@ -713,25 +713,31 @@ def simulate(
     return Rollout(records, [np.array(p) for p in paths], [np.array(a, np.int64) for a in acts], out_samples)
 
 
-def episode_flags(world: World, path: np.ndarray, ep: Episode) -> dict:
-    """Behaviour segments of an (expert) path: does it cross a doorway, does it change room."""
+def episode_flags(world: World, path: np.ndarray, ep: Episode, door_radius: float = 0.5) -> dict:
+    """Behaviour segments of an (expert) path: whether it crosses a doorway (passes within
+    ``door_radius`` of a door pixel, or changes room: the trajectory stage's rule) and how many
+    rooms it visits."""
+    import cv2
+
     plan = world.plan
     r, c = plan.world_to_pixel(path[:, 0], path[:, 1])
     ok = plan.in_bounds(r, c)
-    crosses = False
-    if plan.doors is not None and ok.any():
-        import cv2
-
-        doors = cv2.dilate(plan.doors.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        crosses = bool(doors[r[ok], c[ok]].any())
-    rooms = set()
+    near_door = False
+    if plan.doors is not None and plan.doors.any() and ok.any():
+        key = id(plan.doors)
+        dist = world._door_dist.get(key) if hasattr(world, "_door_dist") else None
+        if dist is None:
+            dist = cv2.distanceTransform((~plan.doors).astype(np.uint8), cv2.DIST_L2, 5) * plan.resolution
+            world._door_dist = {key: dist}
+        near_door = bool((dist[r[ok], c[ok]] <= door_radius).any())
+    rooms: list[int] = []
     if plan.rooms is not None and ok.any():
         rv = plan.rooms[r[ok], c[ok]]
-        rooms = set(int(v) for v in rv if v > 0)
+        rooms = sorted(set(int(v) for v in rv if v > 0))
     sr = int(plan.room_at(ep.start_x, ep.start_y)) if plan.rooms is not None else 0
     gr = int(plan.room_at(ep.goal_x, ep.goal_y)) if plan.rooms is not None else 0
     return {
-        "expert_crosses_doorway": crosses,
+        "expert_crosses_doorway": bool(near_door or len(rooms) > 1),
         "expert_rooms_visited": len(rooms),
         "start_room": sr,
         "goal_room": gr,

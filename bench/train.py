@@ -1,0 +1,99 @@
+"""Training and closed-loop evaluation throughput on the CPU (or CUDA when present).
+
+Prints training samples/s of the default model (64 x 64 depth) against its inference-only
+rate measured in the same process, and closed-loop evaluation steps/s (render + network + simulator)
+against the blind forward-only policy on the same episodes (simulator alone).
+
+    .venv/bin/python bench/train.py [--frames 2048] [--episodes 16] [--steps 60] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from indoornav.actions import ActionSpace  # noqa: E402
+from indoornav.evaluation import (  # noqa: E402
+    ForwardOnlyPolicy,
+    NetworkPolicy,
+    PlanRaycastRenderer,
+    World,
+    make_renderer,
+    simulate,
+    two_room_plan,
+)
+from indoornav.learning import FrameArrays, LearnedPolicy, train_policy  # noqa: E402
+from indoornav.rendering import CameraSpec  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=2048)
+    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--episodes", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--area", default="Area_3", help="use results/{floorplans,scenes}/AREA when present")
+    a = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(a.threads)
+    rng = np.random.default_rng(0)
+    n = a.frames
+    data = FrameArrays(
+        goal=np.stack([rng.uniform(0, 10, n), rng.uniform(-np.pi, np.pi, n)], 1),
+        prev_action=rng.integers(-1, 4, n),
+        action=rng.integers(0, 4, n),
+        behavior=rng.integers(0, 5, n),
+        path_key=np.array([f"A/s/{i // 50}" for i in range(n)], dtype=object),
+        area=np.full(n, "A", dtype=object),
+        depth=rng.integers(0, 10000, (n, 64, 64)).astype(np.uint16),
+    )
+    mcfg = {"modalities": ["depth"], "encoder_channels": [32, 64, 64], "hidden": 128}
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter()
+        ck = train_policy(data, d, mcfg, {"epochs": a.epochs, "val_fraction": 0.0, "num_threads": a.threads}, seed=0)
+        dt = time.perf_counter() - t
+    train_sps = n * a.epochs / dt
+    pol = LearnedPolicy(ck)
+    t = time.perf_counter()
+    pol.logits(data)
+    infer_sps = n / (time.perf_counter() - t)
+    print(f"device {pol.device}, threads {a.threads}")
+    print(f"training:  {train_sps:9.1f} samples/s  (inference only {infer_sps:9.1f} samples/s; train/infer = {train_sps / infer_sps:.3f})")
+
+    fp = Path("results/floorplans") / a.area
+    mesh = Path("results/scenes") / a.area / "mesh.ply"
+    if (fp / "floorplan.yaml").is_file() and mesh.is_file():
+        from indoornav.floorplan import FloorPlan
+
+        plan = FloorPlan.load(fp)
+        world = World(plan, 0.18, ActionSpace(), 0.2, area=a.area)
+        renderer = make_renderer(mesh, mesh.with_name("mesh_labels.parquet"), plan, {"width": 64, "height": 64, "fov_deg": 90}, {"camera_height": 0.8})
+        where = f"{a.area} (mesh renderer)"
+    else:
+        plan = two_room_plan()
+        world = World(plan, 0.18, ActionSpace(), 0.2, area="two_rooms")
+        renderer = PlanRaycastRenderer(plan, CameraSpec(64, 64, 90.0, 0.8))
+        where = "two-room map (floor-plan ray caster)"
+    eps = world.sample_episodes(a.episodes, 0, 2.0, 30.0)
+    rates = {}
+    for name, p in (("forward_only", ForwardOnlyPolicy()), ("network", NetworkPolicy(pol, "bc"))):
+        t = time.perf_counter()
+        ro = simulate(world, eps, p, 0, renderer, a.steps)
+        steps = sum(r["steps"] for r in ro.records)
+        rates[name] = steps / (time.perf_counter() - t)
+    print(f"evaluation on {where}: {a.episodes} episodes x <= {a.steps} steps")
+    print(f"  network policy (render + CNN + sim): {rates['network']:9.1f} steps/s")
+    print(f"  forward-only (sim alone):            {rates['forward_only']:9.1f} steps/s  (network/forward = {rates['network'] / rates['forward_only']:.3f})")
+
+
+if __name__ == "__main__":
+    main()
