@@ -287,3 +287,31 @@ def test_mesh_floorplan_matches_synthetic_truth(tmp_path):
     gt = synth.ground_truth_free(area, plan.origin, plan.shape, plan.resolution, params.robot_height, params.floor_epsilon)
     iou = free_space_iou(plan.free, gt)
     assert iou >= 0.9, iou
+
+
+def test_interleaved_lines_crlf_and_trailing_spaces(tmp_path, monkeypatch):
+    """vt/vn lines between every vertex, CRLF endings, trailing blanks, tabs: same mesh."""
+    import indoornav.scenes.stanford2d3ds as s2
+
+    mesh, names = box_scene()
+    obj, _ = write_semantic_obj(mesh, names, tmp_path / "semantic.obj")
+    clean = parse_obj(obj)
+    lines = obj.read_bytes().split(b"\n")
+    messy = []
+    for ln in lines:
+        if ln.startswith(b"v "):
+            messy += [ln.replace(b" ", b"\t", 1) + b"  ", b"vt 0.5 0.5", b"vn 0 0 1"]
+        elif ln.startswith(b"f "):
+            a, b, c = ln.split()[1:]
+            messy.append(b"f " + b" ".join(x + b"/1/1" for x in (a, b, c)) + b" ")
+        else:
+            messy.append(ln)
+    p = tmp_path / "messy.obj"
+    p.write_bytes(b"\r\n".join(messy))
+    for runs in (100_000, 0):  # slice path and numpy-mask path
+        monkeypatch.setattr(s2, "MAX_SLICE_RUNS", runs)
+        got = parse_obj(p)
+        np.testing.assert_allclose(got.vertices, clean.vertices)
+        np.testing.assert_array_equal(got.triangles, clean.triangles)
+        np.testing.assert_array_equal(got.tri_material, clean.tri_material)
+        np.testing.assert_allclose(got.colors, clean.colors)

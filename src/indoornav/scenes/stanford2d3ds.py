@@ -48,6 +48,7 @@ log = logging.getLogger(__name__)
 
 AREA_5B_OFFSET = (4.09703582, 6.22617759)
 CHUNK_BYTES = 32 << 20
+MAX_SLICE_RUNS = 100_000  # above this many runs of selected lines, gather with a numpy mask
 POINT_SCHEMA_FIELDS = (
     ("x", "float32"),
     ("y", "float32"),
@@ -115,7 +116,7 @@ def _select_lines(data: bytes, off: int, b: np.ndarray, starts: np.ndarray, ends
     brk = np.flatnonzero(np.diff(sel) != 1)
     r0 = np.r_[0, brk + 1]
     r1 = np.r_[brk, len(sel) - 1]
-    if len(r0) <= 100_000:
+    if len(r0) <= MAX_SLICE_RUNS:
         s0 = (starts[sel[r0]] + off).tolist()
         e1 = (ends[sel[r1]] + 1 + off).tolist()
         mv = memoryview(data)
