@@ -33,7 +33,8 @@ def make_mesh(n_faces: int, seed: int = 0):
     m = len(tri)
     group = np.arange(m) // 2000
     names = [
-        f"{CLASSES[g % len(CLASSES)]}_{g % 7 + 1}_{ROOM_TYPES[(g // 13) % len(ROOM_TYPES)]}_{g // 100 + 1}_1" for g in range(group.max() + 1)
+        f"{CLASSES[g % len(CLASSES)]}_{g % 7 + 1}_{ROOM_TYPES[(g // 13) % len(ROOM_TYPES)]}_{g // 100 + 1}_1"
+        for g in range(group.max() + 1)
     ]
     cls = group % len(CLASSES)
     mesh = LabelledMesh(v, tri, rng.integers(0, 256, size=(k * k, 3)), cls, group + 1, np.zeros(m))

@@ -29,13 +29,22 @@ def floor_layout():
     for k in range(3):
         x0 = k * 4.2
         floor = rect_points(x0, 2.2, x0 + 4.0, 5.2)
-        walls = np.concatenate([line_points((x0, 2.1), (x0 + 4, 2.1)), line_points((x0, 5.3), (x0 + 4, 5.3)),
-                                line_points((x0 - 0.1, 2.2), (x0 - 0.1, 5.2)), line_points((x0 + 4.1, 2.2), (x0 + 4.1, 5.2))])
+        walls = np.concatenate(
+            [
+                line_points((x0, 2.1), (x0 + 4, 2.1)),
+                line_points((x0, 5.3), (x0 + 4, 5.3)),
+                line_points((x0 - 0.1, 2.2), (x0 - 0.1, 5.2)),
+                line_points((x0 + 4.1, 2.2), (x0 + 4.1, 5.2)),
+            ]
+        )
         door = line_points((x0 + 1.0, 2.1), (x0 + 2.0, 2.1), 40)  # in the wall shared with the hallway
         rooms[f"office_{k + 1}"] = {"floor": floor, "doors": [door], "other": walls}
     hall_doors = [line_points((k * 4.2 + 1.0, 2.1), (k * 4.2 + 2.0, 2.1), 40) for k in range(3)]
-    rooms["hallway_1"] = {"floor": rect_points(-0.1, 0.0, 12.5, 2.0), "doors": hall_doors,
-                          "other": line_points((-0.1, -0.1), (12.5, -0.1))}
+    rooms["hallway_1"] = {
+        "floor": rect_points(-0.1, 0.0, 12.5, 2.0),
+        "doors": hall_doors,
+        "other": line_points((-0.1, -0.1), (12.5, -0.1)),
+    }
     return rooms
 
 
@@ -57,7 +66,10 @@ def rotate_area(rooms, deg):
     a = np.radians(deg)
     R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     f = lambda p: p @ R.T  # noqa: E731
-    return {n: {"floor": f(r["floor"]), "doors": [f(d) for d in r["doors"]], "other": f(r["other"])} for n, r in rooms.items()}
+    return {
+        n: {"floor": f(r["floor"]), "doors": [f(d) for d in r["doors"]], "other": f(r["other"])}
+        for n, r in rooms.items()
+    }
 
 
 def test_building_at_an_angle_passes():
@@ -147,7 +159,9 @@ def test_area_folder_and_points_inputs(tmp_path):
                 cols["instance"].append(np.full(len(a), inst, np.int32))
                 cols["room"].append(np.full(len(a), rid, np.int32))
                 inst += 1
-    t = pa.table({k: pa.array(np.concatenate(v).astype(np.float32) if k in "xy" else np.concatenate(v)) for k, v in cols.items()})
+    t = pa.table(
+        {k: pa.array(np.concatenate(v).astype(np.float32) if k in "xy" else np.concatenate(v)) for k, v in cols.items()}
+    )
     write_parquet_atomic(t, tmp_path / "points.parquet")
     with pytest.warns(AlignedWarning):
         rep = detect_aligned_points(tmp_path / "points.parquet")

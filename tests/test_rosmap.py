@@ -73,7 +73,15 @@ def test_negate_zero_and_colour_png(tmp_path):
     rgb = np.stack([grey, grey, grey], axis=2)
     rgb[0, 0] = (250, 255, 255)  # average 253 (integer division): still free
     cv2.imwrite(str(tmp_path / "m.png"), rgb)
-    write_yaml(tmp_path / "m.yaml", image="m.png", resolution=0.05, origin=[0, 0, 0], negate=0, occupied_thresh=0.65, free_thresh=0.196)
+    write_yaml(
+        tmp_path / "m.yaml",
+        image="m.png",
+        resolution=0.05,
+        origin=[0, 0, 0],
+        negate=0,
+        occupied_thresh=0.65,
+        free_thresh=0.196,
+    )
     plan = load_ros_map(tmp_path / "m.yaml")
     np.testing.assert_array_equal(plan.free, [[True, False], [False, False]])
     assert plan.meta["n_occupied"] == 1
@@ -172,12 +180,16 @@ def test_convert_ros_map_runs_the_floorplan_builder(tmp_path):
 
     plan = room_map()
     write_ros_map(plan, tmp_path / "map.yaml")
-    info = convert_ros_map(tmp_path / "map.yaml", tmp_path / "scene", tmp_path / "fp", wall_height=2.0, points_density=3000)
+    info = convert_ros_map(
+        tmp_path / "map.yaml", tmp_path / "scene", tmp_path / "fp", wall_height=2.0, points_density=3000
+    )
     mesh = load_mesh(tmp_path / "scene" / "mesh.ply", tmp_path / "scene" / "mesh_labels.parquet")
     assert mesh.n_faces == info["n_faces"]
     exact = FloorPlan.load(tmp_path / "fp")
     np.testing.assert_array_equal(exact.free, plan.free)
-    rebuilt = build_floorplan(tmp_path / "scene" / "points.parquet", tmp_path / "scene" / "rooms.csv", FloorPlanParams())
+    rebuilt = build_floorplan(
+        tmp_path / "scene" / "points.parquet", tmp_path / "scene" / "rooms.csv", FloorPlanParams()
+    )
     # Walls are zero-thickness quads on cell edges, so the rebuilt plan loses about one cell
     # ring along each wall; the rest must agree.
     assert floorplan_agreement(plan, rebuilt)["iou"] >= 0.88

@@ -27,11 +27,33 @@ def box(lo, hi):
     x0, y0, z0 = lo
     x1, y1, z1 = hi
     v = np.array(
-        [[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0], [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]],
+        [
+            [x0, y0, z0],
+            [x1, y0, z0],
+            [x1, y1, z0],
+            [x0, y1, z0],
+            [x0, y0, z1],
+            [x1, y0, z1],
+            [x1, y1, z1],
+            [x0, y1, z1],
+        ],
         float,
     )
     t = np.array(
-        [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]]
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
     )
     return v, t
 
@@ -88,6 +110,7 @@ def test_written_file_is_y_up_and_open3d_agrees(tmp_path):
     # y-up: obj (x, y, z) = world (x, z, -y)
     w = mesh.vertices.astype(np.float64)
     expect = np.stack([w[:, 0], w[:, 2], -w[:, 1]], axis=1)
+
     # open3d groups faces by material and may duplicate vertices: compare the sets of
     # triangles by their corner coordinates.
     def rows(a):
@@ -208,7 +231,9 @@ def test_area_5b_frame():
 def test_convert_area_mesh_caches_ply(tmp_path):
     mesh, names = box_scene()
     obj, _ = write_semantic_obj(mesh, names, tmp_path / "semantic.obj")
-    info = convert_area_mesh(obj, tmp_path / "mesh.ply", tmp_path / "mesh_labels.parquet", out_rooms_csv=tmp_path / "rooms.csv")
+    info = convert_area_mesh(
+        obj, tmp_path / "mesh.ply", tmp_path / "mesh_labels.parquet", out_rooms_csv=tmp_path / "rooms.csv"
+    )
     back = load_mesh(tmp_path / "mesh.ply", tmp_path / "mesh_labels.parquet")
     assert info["n_faces"] == mesh.n_faces
     np.testing.assert_allclose(back.vertices, mesh.vertices, atol=1e-5)
@@ -275,7 +300,9 @@ def test_mesh_floorplan_matches_synthetic_truth(tmp_path):
     from indoornav.floorplan import FloorPlanParams, build_floorplan, free_space_iou
     from indoornav.scenes.stanford2d3ds import write_points
 
-    area = synth.generate_area("Area_1", seed=0, params=synth.SyntheticParams(width_range=(14.0, 16.0), depth_range=(10.0, 12.0)))
+    area = synth.generate_area(
+        "Area_1", seed=0, params=synth.SyntheticParams(width_range=(14.0, 16.0), depth_range=(10.0, 12.0))
+    )
     mesh, names = synth.area_mesh(area)
     obj, _ = write_semantic_obj(mesh, names, tmp_path / "area_1" / "3d" / "semantic.obj")
     back, rooms = read_semantic_obj(obj)
@@ -284,7 +311,9 @@ def test_mesh_floorplan_matches_synthetic_truth(tmp_path):
     write_points(pts, tmp_path / "points.parquet", seed=0)
     params = FloorPlanParams()
     plan = build_floorplan(tmp_path / "points.parquet", None, params)
-    gt = synth.ground_truth_free(area, plan.origin, plan.shape, plan.resolution, params.robot_height, params.floor_epsilon)
+    gt = synth.ground_truth_free(
+        area, plan.origin, plan.shape, plan.resolution, params.robot_height, params.floor_epsilon
+    )
     iou = free_space_iou(plan.free, gt)
     assert iou >= 0.9, iou
 

@@ -112,8 +112,35 @@ def test_y_up_mesh_with_auto_up(tmp_path):
     def box(lo, hi):
         x0, y0, z0 = lo
         x1, y1, z1 = hi
-        v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0], [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], float)
-        t = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+        v = np.array(
+            [
+                [x0, y0, z0],
+                [x1, y0, z0],
+                [x1, y1, z0],
+                [x0, y1, z0],
+                [x0, y0, z1],
+                [x1, y0, z1],
+                [x1, y1, z1],
+                [x0, y1, z1],
+            ],
+            float,
+        )
+        t = np.array(
+            [
+                [0, 2, 1],
+                [0, 3, 2],
+                [4, 5, 6],
+                [4, 6, 7],
+                [0, 1, 5],
+                [0, 5, 4],
+                [1, 2, 6],
+                [1, 6, 5],
+                [2, 3, 7],
+                [2, 7, 6],
+                [3, 0, 4],
+                [3, 4, 7],
+            ]
+        )
         return v, t
 
     parts = [box((0, 0, 0), (8, 6, 2.8)), box((2, 2, 0), (3, 3.5, 0.75)), box((5, 1, 0), (6.2, 1.6, 1.8))]
@@ -206,7 +233,7 @@ def test_reconstruct_mesh_of_a_box_room(tmp_path):
 
 def test_unlabelled_to_scene_writes_the_stage_files(tmp_path, synthetic_points):
     xyz, rgb, _ = synthetic_points
-    sub = xyz[:: 4]
+    sub = xyz[::4]
     write_ply(tmp_path / "scan.ply", sub, rgb[::4])
     doc = unlabelled_to_scene(tmp_path / "scan.ply", tmp_path / "scene", up="z")
     assert (tmp_path / "scene" / "points.parquet").is_file() and (tmp_path / "scene" / "rooms.csv").is_file()

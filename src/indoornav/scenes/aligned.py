@@ -155,7 +155,14 @@ def detect_aligned(
     rk = np.concatenate([room_cells[n] * 1024 + i for i, n in enumerate(nonempty)])
     rk.sort()
     r = int(np.ceil(door_reach / resolution))
-    off = np.array([(a, b) for a in range(-r, r + 1) for b in range(-r, r + 1) if (a * a + b * b) * resolution**2 <= (door_reach + resolution) ** 2])
+    off = np.array(
+        [
+            (a, b)
+            for a in range(-r, r + 1)
+            for b in range(-r, r + 1)
+            if (a * a + b * b) * resolution**2 <= (door_reach + resolution) ** 2
+        ]
+    )
     win = off[:, 0] * ny + off[:, 1]
     doors_total, unmatched = 0, []
     others = np.arange(len(nonempty))
@@ -206,7 +213,9 @@ def _read_xy(path: Path, every: int = 1) -> np.ndarray:
             pa.BufferReader(data),
             read_options=pcsv.ReadOptions(column_names=["x", "y", "z", "r", "g", "b"]),
             parse_options=pcsv.ParseOptions(delimiter=" ", invalid_row_handler=lambda row: "skip"),
-            convert_options=pcsv.ConvertOptions(include_columns=["x", "y"], column_types={"x": pa.float64(), "y": pa.float64()}),
+            convert_options=pcsv.ConvertOptions(
+                include_columns=["x", "y"], column_types={"x": pa.float64(), "y": pa.float64()}
+            ),
         )
         xy = np.stack([t.column(0).to_numpy(zero_copy_only=False), t.column(1).to_numpy(zero_copy_only=False)], axis=1)
     except Exception:
@@ -233,9 +242,15 @@ def detect_aligned_dir(area_dir: str | os.PathLike, every: int = 10, **kw) -> Al
         walls = [_read_xy(p, every) for p in sorted(ann.glob("wall_*.txt"))]
         if not floor:
             continue
-        rooms[rdir.name] = {"floor": np.concatenate(floor), "doors": doors, "other": np.concatenate(walls) if walls else np.zeros((0, 2))}
+        rooms[rdir.name] = {
+            "floor": np.concatenate(floor),
+            "doors": doors,
+            "other": np.concatenate(walls) if walls else np.zeros((0, 2)),
+        }
     if not rooms:
-        raise FileNotFoundError(f"{area_dir}: no room folder with Annotations/floor_*.txt (is this an S3DIS Area_N folder?)")
+        raise FileNotFoundError(
+            f"{area_dir}: no room folder with Annotations/floor_*.txt (is this an S3DIS Area_N folder?)"
+        )
     named = any("aligned_version" in p.lower() for p in area_dir.resolve().parts)
     rep = detect_aligned(rooms, where=str(area_dir), **kw)
     if named and not rep.suspected:
@@ -246,7 +261,9 @@ def detect_aligned_dir(area_dir: str | os.PathLike, every: int = 10, **kw) -> Al
     return rep
 
 
-def detect_aligned_points(points_path: str | os.PathLike, rooms_csv: str | os.PathLike | None = None, **kw) -> AlignedReport:
+def detect_aligned_points(
+    points_path: str | os.PathLike, rooms_csv: str | os.PathLike | None = None, **kw
+) -> AlignedReport:
     """:func:`detect_aligned` on an ingested ``points.parquet`` (grouped by room and instance)."""
     import pyarrow.parquet as pq
 

@@ -78,7 +78,9 @@ def read_map_image(path: Path) -> np.ndarray:
     return img
 
 
-def occupancy_from_image(img: np.ndarray, negate: int, occupied_thresh: float, free_thresh: float, mode: str = "trinary"):
+def occupancy_from_image(
+    img: np.ndarray, negate: int, occupied_thresh: float, free_thresh: float, mode: str = "trinary"
+):
     """(free, occupied) bool rasters of a map image by map_server's rule; the rest is unknown."""
     v = img.astype(np.float64)
     if mode == "raw":
@@ -167,7 +169,9 @@ def load_ros_map(yaml_path: str | os.PathLike) -> FloorPlan:
     )
 
 
-def write_ros_map(plan: FloorPlan, yaml_path: str | os.PathLike, negate: int = 0, image_name: str | None = None) -> Path:
+def write_ros_map(
+    plan: FloorPlan, yaml_path: str | os.PathLike, negate: int = 0, image_name: str | None = None
+) -> Path:
     """Write a plan as a map_server pair (P5 pgm + yaml): free 254, busy 0 (inverted if negate)."""
     from ..io import write_bytes_atomic
 

@@ -172,7 +172,11 @@ def _bad_line(path, kind: str, content: bytes, line_numbers: np.ndarray, parse) 
             text = raw.decode("utf-8", "replace").rstrip()
             return ObjError(
                 f"{path}:{int(ln)}: cannot parse {kind} line {text!r}; expected "
-                + ("'v x y z [r g b]' with numbers" if kind == "vertex" else "'f a b c ...' with integer vertex indices")
+                + (
+                    "'v x y z [r g b]' with numbers"
+                    if kind == "vertex"
+                    else "'f a b c ...' with integer vertex indices"
+                )
                 + " (fix or delete the line)"
             )
     return ObjError(f"{path}: could not parse the {kind} lines (no single bad line found)")
@@ -479,13 +483,19 @@ def read_semantic_obj(
         where = f"{obj_path}:{raw.material_line[k]}"
         p = parse_material_name(name)
         if p is None:
-            _warn(warn, f"{where}: material {name!r} is not 'class_instance_roomType_roomNum_areaNum'; its faces become clutter in room 0")
+            _warn(
+                warn,
+                f"{where}: material {name!r} is not 'class_instance_roomType_roomNum_areaNum'; its faces become clutter in room 0",
+            )
             m_key[k] = ("clutter", -1, name)
             continue
         cname, inst, rtype, rnum, _area = p
         cid = class_id(cname)
         if cid is None:
-            _warn(warn, f"{where}: material {name!r} has unknown class {cname!r} (known: {', '.join(CLASSES)}); read as clutter")
+            _warn(
+                warn,
+                f"{where}: material {name!r} has unknown class {cname!r} (known: {', '.join(CLASSES)}); read as clutter",
+            )
             cid = CLASS_ID["clutter"]
         m_cls[k] = cid
         if rtype not in ROOM_TYPES:
@@ -497,7 +507,10 @@ def read_semantic_obj(
         m_key[k] = (CLASSES[cid], inst, room)
     no_mat = raw.tri_material < 0
     if no_mat.any():
-        _warn(warn, f"{obj_path}:{int(raw.tri_line[no_mat][0])}: {int(no_mat.sum())} faces come before any 'usemtl'; read as clutter in room 0")
+        _warn(
+            warn,
+            f"{obj_path}:{int(raw.tri_line[no_mat][0])}: {int(no_mat.sum())} faces come before any 'usemtl'; read as clutter in room 0",
+        )
     m_key[n_mat] = ("clutter", -1, "")
 
     seen = sorted({r for r, used in zip(m_room_name, _used(raw, n_mat)) if r is not None and used})
@@ -505,7 +518,10 @@ def read_semantic_obj(
         ids = {str(k): int(v) for k, v in room_map.items()}
         missing = [r for r in seen if r not in ids]
         if missing:
-            _warn(warn, f"{obj_path}: rooms {', '.join(missing)} are not in the room map (rooms.csv); their faces get room 0")
+            _warn(
+                warn,
+                f"{obj_path}: rooms {', '.join(missing)} are not in the room map (rooms.csv); their faces get room 0",
+            )
     else:
         ids = room_ids(seen)
     m_room = np.asarray([ids.get(r, 0) if r is not None else 0 for r in m_room_name], np.int32)
@@ -725,7 +741,9 @@ def sample_mesh_points(
     return pa.table(cols)
 
 
-def write_points(table, path: str | os.PathLike, seed: int | None = None, extra: dict | None = None, row_group: int = 1_000_000) -> None:
+def write_points(
+    table, path: str | os.PathLike, seed: int | None = None, extra: dict | None = None, row_group: int = 1_000_000
+) -> None:
     """Write a point table as points.parquet (row groups of ``row_group`` rows, provenance in metadata)."""
     import pyarrow.parquet as pq
 
@@ -758,7 +776,9 @@ def mesh_to_scene(
     write_text_atomic(out_dir / "rooms.csv", rooms.to_csv(index=False))
     s = derive_seed(seed, area_name or Path(obj_path).parent.parent.name, "mesh_points")
     pts = sample_mesh_points(mesh, density_per_m2, s)
-    write_points(pts, out_dir / "points.parquet", seed=s, extra={"source": Path(obj_path).name, "density_per_m2": density_per_m2})
+    write_points(
+        pts, out_dir / "points.parquet", seed=s, extra={"source": Path(obj_path).name, "density_per_m2": density_per_m2}
+    )
     return {"n_faces": int(mesh.n_faces), "n_points": int(pts.num_rows), "n_rooms": int(len(rooms))}
 
 

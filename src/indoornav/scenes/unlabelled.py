@@ -145,7 +145,11 @@ def read_scan(path: str | os.PathLike) -> Scan:
     if suf == ".ply" and _ply_has_faces(path):
         m = o3d.io.read_triangle_mesh(str(path))
         v = np.asarray(m.vertices, np.float64)
-        rgb = (np.clip(np.rint(np.asarray(m.vertex_colors) * 255), 0, 255).astype(np.uint8) if m.has_vertex_colors() else None)
+        rgb = (
+            np.clip(np.rint(np.asarray(m.vertex_colors) * 255), 0, 255).astype(np.uint8)
+            if m.has_vertex_colors()
+            else None
+        )
         return Scan(v, rgb, np.asarray(m.triangles, np.int64), path.name)
     if suf in (".ply", ".pcd"):
         pc = o3d.io.read_point_cloud(str(path))
@@ -214,7 +218,9 @@ def ransac_plane(p: np.ndarray, threshold: float, iterations: int, rng: np.rando
     return nn, dd, inl
 
 
-def extract_planes(p: np.ndarray, threshold: float, rng, max_planes: int = 10, min_fraction: float = 0.02, iterations: int = 400):
+def extract_planes(
+    p: np.ndarray, threshold: float, rng, max_planes: int = 10, min_fraction: float = 0.02, iterations: int = 400
+):
     """Greedy RANSAC planes: [(normal, d, n_inliers, inlier points)], largest first-found first."""
     planes = []
     rest = p
@@ -287,7 +293,9 @@ def detect_frame(
     down = voxel_downsample(xyz, voxel)
     planes = extract_planes(down, plane_threshold, rng)
     if not planes:
-        raise UnlabelledError("no plane found in the scan (expected a floor); check the units (metres) and plane_threshold")
+        raise UnlabelledError(
+            "no plane found in the scan (expected a floor); check the units (metres) and plane_threshold"
+        )
     hint = _parse_up(up)
     n1 = planes[0][0]
     perp = [p for p in planes[1:] if abs(p[0] @ n1) < 0.2]
@@ -366,7 +374,9 @@ def apply_transform(T: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     return np.asarray(xyz, np.float64) @ T[:3, :3].T + T[:3, 3]
 
 
-def label_by_height(z: np.ndarray, floor_z: float, ceiling_z: float | None, floor_tolerance: float, ceiling_tolerance: float) -> np.ndarray:
+def label_by_height(
+    z: np.ndarray, floor_z: float, ceiling_z: float | None, floor_tolerance: float, ceiling_tolerance: float
+) -> np.ndarray:
     cls = np.full(len(z), CLASS_ID["clutter"], np.uint8)
     cls[np.abs(z - floor_z) <= floor_tolerance] = CLASS_ID["floor"]
     if ceiling_z is not None:
@@ -374,7 +384,9 @@ def label_by_height(z: np.ndarray, floor_z: float, ceiling_z: float | None, floo
     return cls
 
 
-def label_mesh_by_height(mesh_vertices, triangles, frame: Frame, floor_tolerance=0.05, ceiling_tolerance=0.05, rgb=None) -> LabelledMesh:
+def label_mesh_by_height(
+    mesh_vertices, triangles, frame: Frame, floor_tolerance=0.05, ceiling_tolerance=0.05, rgb=None
+) -> LabelledMesh:
     """A source mesh in the detected frame, each face labelled by its centroid height."""
     v = np.asarray(mesh_vertices, np.float64)
     t = np.asarray(triangles, np.int64)
@@ -418,19 +430,35 @@ def load_unlabelled(
     if scan.triangles is not None:
         if len(scan.triangles) == 0:
             raise UnlabelledError(f"{path}: mesh has no faces")
-        src = LabelledMesh(scan.xyz, scan.triangles, scan.rgb if scan.rgb is not None else np.full((len(scan.xyz), 3), 128), np.full(len(scan.triangles), CLASS_ID["clutter"]), np.zeros(len(scan.triangles)), np.zeros(len(scan.triangles)))
+        src = LabelledMesh(
+            scan.xyz,
+            scan.triangles,
+            scan.rgb if scan.rgb is not None else np.full((len(scan.xyz), 3), 128),
+            np.full(len(scan.triangles), CLASS_ID["clutter"]),
+            np.zeros(len(scan.triangles)),
+            np.zeros(len(scan.triangles)),
+        )
         pts = sample_mesh_points(src, mesh_density_per_m2, seed)
         xyz = np.stack([pts.column(k).to_numpy().astype(np.float64) for k in "xyz"], axis=1)
         rgb = np.stack([pts.column(k).to_numpy() for k in "rgb"], axis=1) if scan.rgb is not None else None
     else:
         xyz, rgb = scan.xyz, scan.rgb
-    frame = detect_frame(xyz, up=up, voxel=voxel, plane_threshold=plane_threshold, floor_at_zero=floor_at_zero, seed=seed)
+    frame = detect_frame(
+        xyz, up=up, voxel=voxel, plane_threshold=plane_threshold, floor_at_zero=floor_at_zero, seed=seed
+    )
     out = apply_transform(frame.transform, xyz)
     cls = label_by_height(out[:, 2], frame.floor_z, frame.ceiling_z, floor_tolerance, ceiling_tolerance)
     if rgb is None:
         rgb = np.asarray(CLASS_COLORS, np.uint8)[cls]
     if scan.triangles is not None:
-        mesh = label_mesh_by_height(apply_transform(frame.transform, scan.xyz), scan.triangles, frame, floor_tolerance, ceiling_tolerance, scan.rgb)
+        mesh = label_mesh_by_height(
+            apply_transform(frame.transform, scan.xyz),
+            scan.triangles,
+            frame,
+            floor_tolerance,
+            ceiling_tolerance,
+            scan.rgb,
+        )
     n = len(out)
     table = pa.table(
         {
@@ -466,7 +494,12 @@ def unlabelled_to_scene(
 
     out_dir = Path(out_dir)
     table, frame, mesh = load_unlabelled(path, seed=seed, **kw)
-    write_points(table, out_dir / "points.parquet", seed=seed, extra={"source": Path(path).name, "frame": frame.transform.tolist()})
+    write_points(
+        table,
+        out_dir / "points.parquet",
+        seed=seed,
+        extra={"source": Path(path).name, "frame": frame.transform.tolist()},
+    )
     write_text_atomic(out_dir / "rooms.csv", "id,name,type\n")
     if mesh is None and reconstruct:
         mesh = reconstruct_mesh(table, method=reconstruct)
@@ -582,7 +615,9 @@ def reconstruct_mesh(
         lo, hi = sel.min(axis=0) - voxel, sel.max(axis=0) + voxel
         m = m.crop(o3d.geometry.AxisAlignedBoundingBox(lo, hi))
     else:
-        m = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(pc, o3d.utility.DoubleVector([1.5 * voxel, 3 * voxel]))
+        m = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(
+            pc, o3d.utility.DoubleVector([1.5 * voxel, 3 * voxel])
+        )
     m.remove_unreferenced_vertices()
     v = np.asarray(m.vertices, np.float64)
     t = np.asarray(m.triangles, np.int64)
@@ -606,7 +641,10 @@ def reconstruct_mesh(
     vcls = np.zeros(len(ukey), np.uint8)
     vcls[vox[order][firsts]] = c[order][firsts]
     if rgb is not None:
-        vrgb = np.stack([np.bincount(inv, weights=rgb[:, j].astype(np.float64)) for j in range(3)], 1) / np.bincount(inv)[:, None]
+        vrgb = (
+            np.stack([np.bincount(inv, weights=rgb[:, j].astype(np.float64)) for j in range(3)], 1)
+            / np.bincount(inv)[:, None]
+        )
     cen = v[t].mean(axis=1)
     qc = np.floor((cen - lo) / cell).astype(np.int64)
     fcls = np.full(len(t), CLASS_ID["clutter"], np.uint8)
