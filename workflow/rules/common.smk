@@ -51,16 +51,19 @@ def ingest_points_input(wildcards):
 
 
 def area_mesh_obj(wildcards):
+    """The 2D-3D-S OBJ file(s) of an area: S3DIS's Area_5 is area_5a + area_5b in 2D-3D-S."""
     source, root, mesh_root = area_source(wildcards.area)
     if source == "synthetic":
-        return f"{root}/2D-3D-S/{wildcards.area}/3d/semantic.obj"
+        return [f"{root}/2D-3D-S/{wildcards.area}/3d/semantic.obj"]
     if not mesh_root:
         raise ValueError(
             f"config: area {wildcards.area} has no mesh (scenes.mesh_root or "
             f"scenes.per_area.{wildcards.area}.mesh_root); renders need the 2D-3D-S semantic.obj"
         )
     num = wildcards.area.rsplit("_", 1)[-1]
-    return f"{mesh_root}/area_{num}/3d/semantic.obj"
+    if num == "5":
+        return [f"{mesh_root}/area_5a/3d/semantic.obj", f"{mesh_root}/area_5b/3d/semantic.obj"]
+    return [f"{mesh_root}/area_{num}/3d/semantic.obj"]
 
 
 def floorplan_files(area):

@@ -1,5 +1,8 @@
 from indoornav.logs import setup_logging
-from indoornav.scenes.stanford2d3ds import convert_area_mesh
+from indoornav.scenes.meshes import convert_area_meshes
 
-setup_logging(snakemake.log[0])
-convert_area_mesh(snakemake.input.obj, snakemake.output.ply, snakemake.output.labels, rooms_csv=snakemake.input.rooms)
+log = setup_logging(snakemake.log[0])
+info = convert_area_meshes(
+    list(snakemake.input.obj), snakemake.output.ply, snakemake.output.labels, rooms_csv=snakemake.input.rooms
+)
+log.info("%s", info)

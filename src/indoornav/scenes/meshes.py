@@ -1,0 +1,31 @@
+"""Area meshes from one or several 2D-3D-S OBJ files.
+
+S3DIS's ``Area_5`` is two meshes in 2D-3D-S (``area_5a`` and ``area_5b``, the latter in its own
+frame); both are read into the area's world frame and joined, with instance ids kept unique.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..mesh import LabelledMesh, save_mesh
+
+
+def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None) -> dict:
+    """Parse each ``semantic.obj`` once, join them, cache as ``mesh.ply`` + ``mesh_labels.parquet``."""
+    from .stanford2d3ds import read_room_map, read_semantic_obj
+
+    paths = [obj_paths] if isinstance(obj_paths, (str, os.PathLike)) else list(obj_paths)
+    room_map = read_room_map(rooms_csv) if rooms_csv is not None and Path(rooms_csv).is_file() else None
+    parts: list[LabelledMesh] = []
+    offset = 0
+    for p in paths:
+        mesh, _ = read_semantic_obj(p, room_map=room_map)
+        if mesh.n_faces:
+            mesh.face_instance = mesh.face_instance + offset
+            offset = int(mesh.face_instance.max())
+        parts.append(mesh)
+    mesh = parts[0] if len(parts) == 1 else LabelledMesh.concatenate(parts)
+    save_mesh(mesh, out_ply, out_labels)
+    return {"objs": [str(p) for p in paths], "n_vertices": int(len(mesh.vertices)), "n_faces": int(mesh.n_faces)}
