@@ -143,3 +143,17 @@ def test_raycast_depth_matches_geometry():
     assert d[0, 32, 16] == pytest.approx(0.8 / b, rel=1e-5)
     # the side walls are 0.575 m away (busy from y = 1.4): the leftmost column sees them first
     assert d[0, 16, 0] < 1.0
+
+
+@pytest.mark.slow
+def test_expert_succeeds_on_synthetic_area():
+    """The expert through the closed-loop simulator on the exact floor plan of a synthetic office floor."""
+    from indoornav.trajectories import synthetic_floorplan
+
+    plan = synthetic_floorplan("Area_3", seed=42, resolution=0.1)
+    world = World(plan, 0.18, ActionSpace(), 0.2, area="Area_3")
+    eps = world.sample_episodes(10, seed=11, min_geodesic=2.0, max_geodesic=30.0)
+    ro = simulate(world, eps, ExpertPolicyAdapter(), seed=0, max_steps=500)
+    assert np.mean([r["success"] for r in ro.records]) >= 0.95
+    assert np.mean([r["spl"] for r in ro.records]) >= 0.85
+    assert sum(r["collisions"] for r in ro.records) == 0

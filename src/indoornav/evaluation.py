@@ -50,7 +50,7 @@ class EvaluationError(ValueError):
 
 
 EVAL_DEFAULTS: dict[str, Any] = {
-    "episodes_per_area": 50,
+    "episodes_per_area": 30,
     "max_steps": 500,
     "min_geodesic_m": None,  # None: trajectories.min_geodesic_m (episodes drawn like the expert's pairs)
     "max_geodesic_m": None,  # None: trajectories.max_geodesic_m
