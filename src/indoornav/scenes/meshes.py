@@ -21,7 +21,11 @@ def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None) -> dict:
     parts: list[LabelledMesh] = []
     offset = 0
     for p in paths:
+        if not Path(p).is_file():
+            raise FileNotFoundError(f"{p}: mesh file missing; expected a 2D-3D-S semantic.obj (with semantic.mtl beside it)")
         mesh, _ = read_semantic_obj(p, room_map=room_map)
+        if mesh.n_faces == 0:
+            raise ValueError(f"{p}: no triangle found; expected an OBJ mesh with 'v' and 'f' lines (is it a mesh?)")
         if mesh.n_faces:
             mesh.face_instance = mesh.face_instance + offset
             offset = int(mesh.face_instance.max())
