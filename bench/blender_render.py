@@ -37,11 +37,19 @@ def main(job_path: str) -> None:
         mat = bpy.data.materials.new("vcol")
         mat.use_nodes = True
         nt = mat.node_tree
-        bsdf = nt.nodes.get("Principled BSDF")
+        # Vertex colours as emission: the building is closed (ceiling), so no outside light
+        # gets in; emission shows the colours as our renderer does, without light transport.
+        for node in list(nt.nodes):
+            if node.type != "OUTPUT_MATERIAL":
+                nt.nodes.remove(node)
+        out = next(nd for nd in nt.nodes if nd.type == "OUTPUT_MATERIAL")
+        emit = nt.nodes.new("ShaderNodeEmission")
         attr = nt.nodes.new("ShaderNodeVertexColor")
         if obj.data.color_attributes:
             attr.layer_name = obj.data.color_attributes[0].name
-        nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
+        nt.links.new(attr.outputs["Color"], emit.inputs["Color"])
+        nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+        scene.view_settings.view_transform = "Standard"
         obj.data.materials.append(mat)
         sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
         sun.rotation_euler = (0.6, 0.3, 0.0)

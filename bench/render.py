@@ -114,6 +114,9 @@ def main(argv=None) -> int:
     ap.add_argument("--blender-frames", type=int, default=6)
     ap.add_argument("--blender-timeout", type=float, default=900)
     ap.add_argument("--no-blender", action="store_true")
+    ap.add_argument("--blender-default", action="store_true",
+                    help="also Blender's default engine (EEVEE Next; without a GPU it runs in software GL, "
+                    "about 6 minutes a frame at 128x128 here): 2 frames at the smallest size")
     args = ap.parse_args(argv)
 
     work = args.work
@@ -183,9 +186,10 @@ def main(argv=None) -> int:
         for size in args.sizes:
             nt = max(args.threads)
             ours = next(r for r in rows if r["size"] == size and r["nthreads"] == nt)
-            for engine in ("CYCLES", "DEFAULT"):
-                res = blender(work / "scene" / "mesh.ply", bp, floor_z, size, args.fov, nt, engine, work,
-                              args.blender_python, args.blender_timeout)
+            engines = ["CYCLES"] + (["DEFAULT"] if args.blender_default and size == min(args.sizes) else [])
+            for engine in engines:
+                res = blender(work / "scene" / "mesh.ply", bp if engine == "CYCLES" else bp[:2], floor_z, size,
+                              args.fov, nt, engine, work, args.blender_python, args.blender_timeout)
                 res.update(size=size, nthreads=nt)
                 out["blender"].append(res)
                 if res.get("error"):
@@ -194,7 +198,8 @@ def main(argv=None) -> int:
                 bfps = 1.0 / res["per_frame_s"]
                 res["speedup_whole"] = ours["whole_fps"] / bfps
                 print(f"blender {res['engine']} {size}x{size} threads={nt}: {bfps:.2f} f/s "
-                      f"(load {res['load_s']:.1f} s, first frame {res['first_s']:.2f} s, {res['frames']} frames, RGB only) "
+                      f"(median after the first; load {res['load_s']:.1f} s, first frame {res['first_s']:.2f} s, "
+                      f"{res['frames']} frames, RGB only, emission shader, 1 sample, persistent data) "
                       f"-> our whole path (rgb+depth+semantic) is {res['speedup_whole']:.0f}x faster", flush=True)
     write_json_atomic(args.json, out)
     shutil.rmtree(work, ignore_errors=True)

@@ -363,7 +363,7 @@ def test_frame_strip_and_summary(area_dir, tmp_path):
     out = tmp_path / "Area_T" / "000"
     _render(area_dir, out, k=1)
     fr = pd.read_parquet(out / "frames.parquet")
-    img = frame_strip(out, path_id=0, n=4, scale=1)
+    img = frame_strip(out, path_id=0, n=4, scale=1, caption=False)
     # 3 modality rows of 24 px (+2 px border each side), 4 tiles of 32 px (+4)
     assert img.shape == (3 * 28, 4 * 36, 3) and img.dtype == np.uint8
     # the semantic row shows class colours of classes present in the box
@@ -371,6 +371,7 @@ def test_frame_strip_and_summary(area_dir, tmp_path):
     pal = {tuple(CLASS_COLORS[p[3]]) for p in PLANES}
     assert {tuple(c) for c in np.unique(sem_row, axis=0)} <= pal
     turn = frame_strip(out, path_id=0, n=8, which="turn", scale=1)
+    assert turn.shape[0] == 3 * 28 + 16  # with the caption bar
     assert turn.shape[1] == 4 * 36  # 3 turn steps + the first pose after it
     s = summarize_renders([out / "frames.parquet"], tmp_path / "summary.json", dataset="t")
     assert s["frames"] == len(fr) and s["areas"]["Area_T"]["paths"] == 2

@@ -588,7 +588,9 @@ def render_shard(
         write_png_atomic(path, img, compression=level)
 
     per = max(1, (1 << 20) // (cam.width * cam.height))
-    pool = ThreadPoolExecutor(max_workers=max(1, int(nthreads)))
+    # PNG encoding releases the GIL and each atomic write waits on fsync (I/O, not CPU): a few
+    # more writer threads than cores keep the cast busy while files are flushed.
+    pool = ThreadPoolExecutor(max_workers=max(4, 2 * int(nthreads)))
     pending: list = []
     try:
         for a in range(0, n, per):
@@ -692,12 +694,13 @@ def frame_strip(
     which: str = "path",
     scale: int = 2,
     max_depth: float = 10.0,
+    caption: bool = True,
 ) -> np.ndarray:
     """One RGB picture of frames of a path: a row per modality, ``n`` frames left to right.
 
     ``which="path"``: frames evenly spread over the whole path (the paper's Figure 7);
     ``which="turn"``: the initial turn in place (Figure 6). ``path_id`` None picks the shard's
-    longest path (by frames). Each tile is labelled with its step and action.
+    longest path (by frames). With ``caption`` each column is headed by its step and action.
     """
     import cv2
     import pandas as pd
@@ -737,11 +740,13 @@ def frame_strip(
             elif m in ("instance", "room"):
                 img = colorize_semantic((img.astype(np.int64) * 37 % 251).astype(np.uint8))
             img = cv2.resize(img, (img.shape[1] * scale, img.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
-            if m == mods[0]:
-                label = f"{int(g.loc[i, 'step'])} {ACTIONS[int(g.loc[i, 'action'])] if 0 <= int(g.loc[i, 'action']) < len(ACTIONS) else ''}"
-                img = np.ascontiguousarray(img)
-                cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2, cv2.LINE_AA)
-                cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+            if m == mods[0] and caption:
+                a = int(g.loc[i, "action"])
+                label = f"step {int(g.loc[i, 'step'])}: {ACTIONS[a] if 0 <= a < len(ACTIONS) else a}"
+                bar = np.full((16, img.shape[1], 3), 255, np.uint8)
+                fs = min(0.4, 0.4 * img.shape[1] / 128)
+                cv2.putText(bar, label, (2, 12), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 1, cv2.LINE_AA)
+                img = np.concatenate([bar, img], axis=0)
             tiles.append(np.pad(img, ((2, 2), (2, 2), (0, 0)), constant_values=255))
         rows.append(np.concatenate(tiles, axis=1))
     return np.concatenate(rows, axis=0)
