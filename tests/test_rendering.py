@@ -375,3 +375,31 @@ def test_frame_strip_and_summary(area_dir, tmp_path):
     assert turn.shape[1] == 4 * 36  # 3 turn steps + the first pose after it
     s = summarize_renders([out / "frames.parquet"], tmp_path / "summary.json", dataset="t")
     assert s["frames"] == len(fr) and s["areas"]["Area_T"]["paths"] == 2
+
+
+def test_threads_do_not_change_pixels(mesh, cam):
+    a = Renderer(mesh, cam, nthreads=1, floor_z=0.0).render(np.array(POSES), ("rgb", "depth", "semantic"))
+    b = Renderer(mesh, cam, nthreads=2, floor_z=0.0, max_rays=cam.width * cam.height).render(np.array(POSES), ("rgb", "depth", "semantic"))
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_shard_inputs_checked_and_goal_columns_used(area_dir, tmp_path):
+    steps = pd.read_parquet(area_dir / "traj" / "000.parquet")
+    spec = DatasetSpec.from_config("t", {})  # all defaults: 64x64, every step, rgb+depth+semantic
+    assert (spec.width, spec.height, spec.modalities) == (64, 64, ("rgb", "depth", "semantic"))
+    args = (area_dir / "mesh.ply", area_dir / "mesh_labels.parquet", area_dir / "fp")
+    bad = tmp_path / "bad.parquet"
+    steps.drop(columns=["yaw"]).to_parquet(bad)
+    with pytest.raises(RenderError, match=r"bad.parquet: column\(s\) \['yaw'\] missing"):
+        render_shard(bad, *args, tmp_path / "o1", spec)
+    g = steps.assign(goal_x=3.5, goal_y=2.5, behavior=None)
+    g.to_parquet(tmp_path / "g.parquet")
+    render_shard(tmp_path / "g.parquet", *args, tmp_path / "o2", DatasetSpec.from_config("t", {"modalities": ["semantic"]}))
+    fr = pd.read_parquet(tmp_path / "o2" / "frames.parquet")
+    assert (fr.goal_x == 3.5).all() and (fr.goal_y == 2.5).all() and (fr.behavior == "").all()
+    assert list(fr.semantic[:1]) == ["semantic/00000_0000.png"] and "rgb" not in fr.columns
+    # an empty shard gives an empty, well-typed index
+    steps.iloc[:0].to_parquet(tmp_path / "e.parquet")
+    summ = render_shard(tmp_path / "e.parquet", *args, tmp_path / "o3", spec)
+    assert summ["frames"] == 0 and len(pd.read_parquet(tmp_path / "o3" / "frames.parquet")) == 0

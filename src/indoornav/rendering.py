@@ -458,10 +458,8 @@ def load_steps(steps_path) -> "pd.DataFrame":  # noqa: F821
         df["goal_y"] = last["y"].to_numpy()
     if "room" not in df.columns:
         df["room"] = np.int32(0)
-    if "room_name" not in df.columns:
-        df["room_name"] = ""
-    if "behavior" not in df.columns:
-        df["behavior"] = ""
+    for c in ("room_name", "behavior"):
+        df[c] = df[c].fillna("").astype(str) if c in df.columns else ""
     return df
 
 
