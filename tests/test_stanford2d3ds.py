@@ -9,6 +9,8 @@ from indoornav.classes import CLASS_COLORS, CLASS_ID
 from indoornav.floorplan import FloorPlan
 from indoornav.mesh import LabelledMesh, load_mesh
 from indoornav.scenes.stanford2d3ds import (
+    format_face_lines,
+    format_vertex_lines,
     ObjError,
     SceneWarning,
     convert_area_mesh,
@@ -344,3 +346,38 @@ def test_interleaved_lines_crlf_and_trailing_spaces(tmp_path, monkeypatch):
         np.testing.assert_array_equal(got.triangles, clean.triangles)
         np.testing.assert_array_equal(got.tri_material, clean.tri_material)
         np.testing.assert_allclose(got.colors, clean.colors)
+
+
+def test_vectorised_formatting_matches_printf():
+    rng = np.random.default_rng(7)
+    v = np.concatenate([rng.normal(0, 30, (2000, 3)), [[0.0, -0.0, -1e-9], [1234567.5, -0.25, 9.9999996]]])
+    c = rng.random((len(v), 3))
+    want = "".join("v %.6f %.6f %.6f %.6f %.6f %.6f\n" % (*a, *b) for a, b in zip(v, c))
+    want = want.replace("-0.000000", "0.000000")  # we never write a signed zero
+    assert format_vertex_lines(v, c).decode() == want
+    t = rng.integers(1, 10**7, size=(500, 3))
+    text, lens = format_face_lines(t)
+    lines = ["f %d %d %d\n" % tuple(r) for r in t]
+    assert text.decode() == "".join(lines) and lens.tolist() == [len(x) for x in lines]
+
+
+def test_compare_mesh_floorplan(tmp_path):
+    """The plan from mesh samples of the box scene against its free space drawn by hand."""
+    from indoornav.mesh import save_mesh
+    from indoornav.scenes.stanford2d3ds import compare_mesh_floorplan
+
+    mesh, _ = box_scene()
+    save_mesh(mesh, tmp_path / "mesh.ply", tmp_path / "mesh_labels.parquet")
+    res, ox, oy, h, w = 0.05, -0.5, -0.5, 80, 160
+    xs = ox + (np.arange(w) + 0.5) * res
+    ys = oy + (h - np.arange(h) - 0.5) * res
+    X, Y = np.meshgrid(xs, ys)
+    free = (X > 0) & (X < 7) & (Y > 0) & (Y < 3)  # the two floors; the wall stands at y < 0
+    for x0, y0, x1, y1 in ((1, 1, 1.5, 1.5), (5, 1, 5.4, 1.6)):  # chair footprints
+        free &= ~((X > x0 - res) & (X < x1 + res) & (Y > y0 - res) & (Y < y1 + res))
+    FloorPlan(free=free, resolution=res, origin=(ox, oy)).save(tmp_path / "truth")
+    r = compare_mesh_floorplan(
+        tmp_path / "mesh.ply", tmp_path / "mesh_labels.parquet", tmp_path / "truth", tmp_path / "cmp.json"
+    )
+    assert r["iou"] > 0.95, r
+    assert (tmp_path / "cmp.json").is_file()

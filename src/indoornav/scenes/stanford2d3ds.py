@@ -583,10 +583,52 @@ def _vertex_colors(raw: ObjData, f_cls: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------
 
 
-def _format_rows(fmt: str, arr: np.ndarray, rows_per_block: int = 200_000):
-    for i in range(0, len(arr), rows_per_block):
-        blk = arr[i : i + rows_per_block]
-        yield ((fmt * len(blk)) % tuple(blk.ravel().tolist())).encode("ascii")
+def _uint_digits(v: np.ndarray, width: int) -> np.ndarray:
+    """(n, width) ASCII digits of non-negative ints, leading zeros as NUL bytes (one digit kept)."""
+    out = np.zeros((len(v), width), np.uint8)
+    x = v.copy()
+    for i in range(width - 1, -1, -1):
+        out[:, i] = (x % 10) + 48
+        x //= 10
+    for i in range(width - 1):
+        out[v < 10 ** (width - 1 - i), i] = 0
+    return out
+
+
+def _fixed6(vals: np.ndarray) -> np.ndarray:
+    """Numbers as ``-12.345678`` (six decimals, rounded half to even), NUL-padded ASCII rows."""
+    m = np.rint(np.abs(vals) * 1e6).astype(np.int64)
+    ip, fp = m // 1_000_000, m % 1_000_000
+    width = len(str(int(ip.max()))) if len(ip) else 1
+    sign = np.where((vals < 0) & (m > 0), 45, 0).astype(np.uint8)[:, None]
+    frac = np.stack([(fp // 10**k) % 10 for k in range(5, -1, -1)], axis=1).astype(np.uint8) + 48
+    return np.concatenate([sign, _uint_digits(ip, width), np.full((len(m), 1), 46, np.uint8), frac], axis=1)
+
+
+def _lines(prefix: bytes, fields: list[np.ndarray]) -> tuple[bytes, np.ndarray]:
+    """``prefix f0 f1 ...\n`` per row from NUL-padded field matrices; also each line's length."""
+    n = len(fields[0])
+    parts = [np.tile(np.frombuffer(prefix, np.uint8), (n, 1))]
+    for k, f in enumerate(fields):
+        if k:
+            parts.append(np.full((n, 1), 32, np.uint8))
+        parts.append(f)
+    parts.append(np.full((n, 1), 10, np.uint8))
+    mat = np.concatenate(parts, axis=1)
+    keep = mat != 0
+    return mat[keep].tobytes(), keep.sum(axis=1)
+
+
+def format_vertex_lines(v: np.ndarray, rgb01: np.ndarray | None = None) -> bytes:
+    """``v x y z [r g b]`` lines with six decimals, vectorised (same text as ``%.6f``)."""
+    cols = [v[:, 0], v[:, 1], v[:, 2]] + ([rgb01[:, 0], rgb01[:, 1], rgb01[:, 2]] if rgb01 is not None else [])
+    return _lines(b"v ", [_fixed6(np.asarray(c, np.float64)) for c in cols])[0]
+
+
+def format_face_lines(tri1: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """``f a b c`` lines (1-based indices given), vectorised; and each line's length."""
+    width = len(str(int(tri1.max()))) if len(tri1) else 1
+    return _lines(b"f ", [_uint_digits(tri1[:, k].astype(np.int64), width) for k in range(3)])
 
 
 def write_semantic_obj(
@@ -619,18 +661,27 @@ def write_semantic_obj(
     mtl_path = obj_path.with_suffix(".mtl")
     v = world_to_obj(mesh.vertices.astype(np.float64), area_5b)
     vc = np.concatenate([v, mesh.vertex_colors.astype(np.float64) / 255.0], axis=1)
+    set_change = set(np.flatnonzero(np.r_[True, inv[1:] != inv[:-1]]).tolist()) if m else set()
     with atomic_path(obj_path) as tmp:
         with open(tmp, "wb") as f:
             f.write(f"# indoornav 2D-3D-S semantic mesh (y-up)\nmtllib {mtl_path.name}\n".encode())
-            for blk in _format_rows("v %.6f %.6f %.6f %.6f %.6f %.6f\n", vc):
-                f.write(blk)
+            for i in range(0, len(vc), 500_000):
+                blk = vc[i : i + 500_000]
+                f.write(format_vertex_lines(blk[:, :3], blk[:, 3:]))
             tri = mesh.triangles.astype(np.int64) + 1
             change = np.flatnonzero(np.r_[True, inv[1:] != inv[:-1]]) if m else np.zeros(0, np.int64)
             bounds = np.r_[change, m]
-            for a, bnd in zip(bounds[:-1], bounds[1:]):
-                f.write(f"usemtl {uniq[inv[a]]}\n".encode())
-                for blk in _format_rows("f %d %d %d\n", tri[a:bnd]):
-                    f.write(blk)
+            for i in range(0, m, 1_000_000):
+                text, lens = format_face_lines(tri[i : i + 1_000_000])
+                off = np.r_[0, np.cumsum(lens)]
+                mv = memoryview(text)
+                # usemtl lines where the material changes inside this block of faces.
+                cuts = bounds[(bounds >= i) & (bounds < min(i + 1_000_000, m))]
+                edges = np.unique(np.r_[i, cuts, min(i + 1_000_000, m)])
+                for a, bnd in zip(edges[:-1], edges[1:]):
+                    if a in set_change:
+                        f.write(f"usemtl {uniq[inv[a]]}\n".encode())
+                    f.write(mv[off[a - i] : off[bnd - i]])
     pal = np.asarray(CLASS_COLORS, np.float64) / 255.0
     first = np.zeros(len(uniq), np.int64)
     if m:
@@ -841,4 +892,38 @@ def floorplan_agreement(plan_a, plan_b, b_to_a=None, resolution: float | None = 
         ra = plan_a.room_at(X[both], Y[both])
         rb = plan_b.room_at(XB[both], YB[both])
         out["room_agreement"] = float(np.mean(ra == rb)) if both.any() else 1.0
+    return out
+
+
+def compare_mesh_floorplan(
+    ply_path: str | os.PathLike,
+    labels_path: str | os.PathLike,
+    floorplan_dir: str | os.PathLike,
+    out_json: str | os.PathLike | None = None,
+    params=None,
+    density_per_m2: float = 2500.0,
+    seed: int = 0,
+    rooms_csv: str | os.PathLike | None = None,
+) -> dict:
+    """Build a floor plan from the area's mesh (surface samples, no ceiling) and compare it with
+    the points-based plan in ``floorplan_dir`` (:func:`floorplan_agreement`); optional JSON out.
+
+    A QA step for areas that have both sources; samples are written to a temporary file.
+    """
+    import tempfile
+
+    from ..floorplan import FloorPlan, build_floorplan
+    from ..io import write_json_atomic
+    from ..mesh import load_mesh
+
+    mesh = load_mesh(ply_path, labels_path)
+    ref = FloorPlan.load(floorplan_dir)
+    pts = sample_mesh_points(mesh, density_per_m2, seed, exclude_classes=("ceiling",))
+    with tempfile.TemporaryDirectory(prefix="meshplan_") as d:
+        write_points(pts, Path(d) / "points.parquet", seed=seed)
+        plan = build_floorplan(Path(d) / "points.parquet", rooms_csv, params)
+    out = floorplan_agreement(ref, plan)
+    out.update({"n_samples": int(pts.num_rows), "density_per_m2": float(density_per_m2), "seed": int(seed)})
+    if out_json is not None:
+        write_json_atomic(out_json, out)
     return out
