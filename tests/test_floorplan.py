@@ -78,3 +78,11 @@ def test_area_without_floor_points_is_a_clear_error(tmp_path):
     write_parquet_atomic(t, tmp_path / "points.parquet")
     with pytest.raises(FloorPlanError, match="no floor points"):
         build_floorplan(tmp_path / "points.parquet", None)
+
+
+def test_points_on_the_upper_bound_get_a_cell_with_zero_margin():
+    p = FloorPlanParams(resolution=0.05, margin=0.0)
+    origin, (h, w) = grid_for_bounds(0.0, 1.0, 0.0, 0.5, p)
+    plan = FloorPlan(free=np.zeros((h, w), bool), resolution=0.05, origin=origin)
+    r, c = plan.world_to_pixel(np.array([0.0, 1.0]), np.array([0.0, 0.5]))
+    assert plan.in_bounds(r, c).all()

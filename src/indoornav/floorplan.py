@@ -243,8 +243,9 @@ def grid_for_bounds(xmin, xmax, ymin, ymax, params: FloorPlanParams, where: str 
     res = float(params.resolution)
     ox = np.floor((xmin - params.margin) / res) * res
     oy = np.floor((ymin - params.margin) / res) * res
-    w = int(np.ceil((xmax + params.margin - ox) / res))
-    h = int(np.ceil((ymax + params.margin - oy) / res))
+    # floor() + 1, not ceil(): a point exactly on the upper bound still gets a cell.
+    w = int(np.floor((xmax + params.margin - ox) / res)) + 1
+    h = int(np.floor((ymax + params.margin - oy) / res)) + 1
     cells = w * h
     if cells > params.max_cells:
         raise FloorPlanError(
