@@ -17,7 +17,11 @@ def eval_checkpoints(wildcards):
 
 def eval_outputs(dataset, model):
     d = f"results/eval/{dataset}/{model}"
-    return [f"{d}/summary.json"] + [f"{d}/{a}.parquet" for a in test_areas()] + [f"{d}/{a}.png" for a in test_areas()]
+    return (
+        [f"{d}/summary.json"]
+        + [f"{d}/{a}.parquet" for a in test_areas()]
+        + [f"{d}/{a}.png" for a in test_areas()]
+    )
 
 
 rule evaluate:
@@ -27,16 +31,14 @@ rule evaluate:
         maps=area_map_files(test_areas()),
     output:
         summary="results/eval/{dataset}/{model}/summary.json",
-        tables=expand("results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()),
+        tables=expand(
+            "results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()
+        ),
         figures=report(
             expand("results/eval/{{dataset}}/{{model}}/{area}.png", area=test_areas()),
             category="Evaluation",
             labels={"dataset": "{dataset}", "model": "{model}"},
         ),
-    params:
-        areas=test_areas(),
-        config=config,
-        policies=lambda wc: list(eval_checkpoints(wc)),
     log:
         "logs/evaluate/{dataset}/{model}.log",
     benchmark:
@@ -46,6 +48,10 @@ rule evaluate:
         mem_mb=4000,
         runtime=120,
         gpu=uses_gpu(),
+    params:
+        areas=test_areas(),
+        config=config,
+        policies=lambda wc: list(eval_checkpoints(wc)),
     script:
         "../scripts/evaluate.py"
 

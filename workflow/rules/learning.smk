@@ -53,10 +53,6 @@ rule train:
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "bc"},
         ),
-    params:
-        model=lambda wc: config["models"][wc.model],
-        learning=learning_cfg(),
-        seed=config["seed"],
     log:
         "logs/train/{dataset}/{model}.log",
     benchmark:
@@ -66,6 +62,10 @@ rule train:
         mem_mb=6000,
         runtime=120,
         gpu=uses_gpu(),
+    params:
+        model=lambda wc: config["models"][wc.model],
+        learning=learning_cfg(),
+        seed=config["seed"],
     script:
         "../scripts/train.py"
 
@@ -84,9 +84,6 @@ rule dagger:
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "dagger"},
         ),
-    params:
-        areas=train_areas(),
-        config=config,
     log:
         "logs/train/{dataset}/{model}_dagger.log",
     benchmark:
@@ -96,5 +93,8 @@ rule dagger:
         mem_mb=6000,
         runtime=180,
         gpu=uses_gpu(),
+    params:
+        areas=train_areas(),
+        config=config,
     script:
         "../scripts/train.py"
