@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT / "src"))
 from indoornav.floorplan import FloorPlan  # noqa: E402
 from indoornav.io import write_json_atomic  # noqa: E402
 from indoornav.mesh import load_mesh, save_mesh  # noqa: E402
-from indoornav.rendering import CameraSpec, DatasetSpec, Renderer, render_shard  # noqa: E402
+from indoornav.rendering import SHARD_BATCH_RAYS, CameraSpec, DatasetSpec, Renderer, render_shard  # noqa: E402
 
 CAMERA_HEIGHT = 0.8
 
@@ -64,7 +64,7 @@ def sample_poses(n: int, seed: int, rects=None, plan: FloorPlan | None = None) -
 def bare_cast_seconds(renderer: Renderer, poses: np.ndarray) -> float:
     """Seconds spent in cast_rays alone, with the same batching as render_shard."""
     cam = renderer.camera
-    per = max(1, (1 << 20) // (cam.width * cam.height))
+    per = max(1, SHARD_BATCH_RAYS // (cam.width * cam.height))
     total = 0.0
     for a in range(0, len(poses), per):
         rays = renderer.rays(poses[a : a + per])

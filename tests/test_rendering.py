@@ -278,11 +278,12 @@ def area_dir(tmp_path_factory, mesh):
     return d
 
 
-def _render(area_dir, out, k=2, mods=("rgb", "depth", "semantic")):
+def _render(area_dir, out, k=2, mods=("rgb", "depth", "semantic"), writers="auto"):
     spec = DatasetSpec.from_config("t", {"width": 32, "height": 24, "fov_deg": 90.0, "modalities": list(mods),
                                          "keyframes": {"mode": "every_k", "every_k": k}})
     return render_shard(area_dir / "traj" / "000.parquet", area_dir / "mesh.ply", area_dir / "mesh_labels.parquet",
-                        area_dir / "fp", out, spec, camera_height=0.8, nthreads=2, area="Area_T", shard="000")
+                        area_dir / "fp", out, spec, camera_height=0.8, nthreads=2, area="Area_T", shard="000",
+                        writers=writers)
 
 
 def test_shard_frames_table_and_projection(area_dir, tmp_path):
@@ -342,8 +343,8 @@ def test_shard_frames_table_and_projection(area_dir, tmp_path):
 
 def test_shard_is_deterministic_and_replaces_stale_frames(area_dir, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    _render(area_dir, a, k=1)
-    _render(area_dir, b, k=1)
+    _render(area_dir, a, k=1, writers="thread")
+    _render(area_dir, b, k=1, writers="process")  # forked writer processes: same bytes
     fa = pd.read_parquet(a / "frames.parquet")
     for col in ("rgb", "depth", "semantic"):
         for f in fa[col]:

@@ -353,6 +353,7 @@ def encode_for_png(modality: str, image: np.ndarray) -> np.ndarray:
 # Datasets: one shard of trajectories -> images + frames.parquet
 # ----------------------------------------------------------------------------------------
 
+SHARD_BATCH_RAYS = 1 << 16  # rays per cast_rays call when rendering a shard
 STEP_COLUMNS_REQUIRED = ("path_id", "step", "x", "y", "yaw", "action")
 FILE_DIRS = {"rgb": "rgb", "depth": "depth", "semantic": "semantic", "instance": "instance", "room": "room"}
 
@@ -478,6 +479,29 @@ def keyframe_mask(df, spec) -> np.ndarray:
     return keep
 
 
+def _noop() -> None:
+    return None
+
+
+_IO_THREADS = None
+
+
+def _write_pngs(out_dir: str, modality: str, names: list, images: np.ndarray, level: int) -> int:
+    """Encode and write one modality of a batch (in a writer process; a few threads hide fsync)."""
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    from .io import write_png_atomic
+
+    global _IO_THREADS
+    if _IO_THREADS is None:
+        _IO_THREADS = ThreadPoolExecutor(max_workers=3)
+    enc = encode_for_png(modality, images)
+    d = Path(out_dir)
+    list(_IO_THREADS.map(lambda i: write_png_atomic(d / names[i], enc[i], level), range(len(names))))
+    return len(names)
+
+
 class _Progress:
     def __init__(self, total: int, log, label: str, every_s: float = 10.0) -> None:
         import sys
@@ -529,11 +553,14 @@ def render_shard(
     log=None,
     mesh: LabelledMesh | None = None,
     frames_name: str = "frames.parquet",
+    writers: str = "auto",
 ) -> dict:
     """Render the keyframes of one trajectory shard into ``out_dir`` (images, then frames.parquet).
 
     ``floorplan_dir`` gives the floor height (``FloorPlan.meta['floor_z']``); the camera is
-    ``camera_height`` above it. Returns a summary (frames, seconds, frames per second).
+    ``camera_height`` above it. ``writers``: PNGs are encoded and written by ``nthreads``
+    forked processes ("process") or by threads ("thread"); "auto" takes processes from 256
+    frames on. Both give the same bytes. Returns a summary (frames, seconds, frames per second).
     """
     import shutil
     from concurrent.futures import ThreadPoolExecutor
@@ -557,14 +584,15 @@ def render_shard(
     if mesh is None:
         mesh = load_mesh(mesh_ply, mesh_labels)
     cam = dataset.camera(camera_height)
-    renderer = Renderer(mesh, cam, nthreads=nthreads, floor_z=floor_z)
+    cam.validate(f"datasets.{dataset.name}")
+    camera_z = floor_z + float(camera_height)
 
     df = load_steps(steps_path)
     keep = keyframe_mask(df, kspec) if len(df) else np.zeros(0, bool)
     fr = df.loc[keep].reset_index(drop=True)
     n = len(fr)
     poses = fr[["x", "y", "yaw"]].to_numpy(np.float64)
-    Rt = renderer.extrinsics(poses) if n else np.zeros((0, 3, 4))
+    Rt = world_to_camera(poses[:, 0], poses[:, 1], np.full(n, camera_z), poses[:, 2]) if n else np.zeros((0, 3, 4))
     files = {m: [frame_file(m, p, s) for p, s in zip(fr["path_id"], fr["step"])] for m in dataset.modalities}
 
     # Fresh image folders: stale frames of an earlier configuration must not linger.
@@ -575,32 +603,49 @@ def render_shard(
         (out_dir / FILE_DIRS[m]).mkdir(parents=True, exist_ok=True)
 
     label = f"render {dataset.name}/{area}/{shard}"
+    if writers == "auto":
+        writers = "process" if n >= 256 else "thread"
+    if writers not in ("process", "thread"):
+        raise RenderError(f"writers = {writers!r}: expected 'auto', 'process' or 'thread'")
     if log is not None:
-        log.info("%s: %d keyframes of %d steps (%d paths), %dx%d, modalities %s, nthreads %d",
+        log.info("%s: %d keyframes of %d steps (%d paths), %dx%d, modalities %s, nthreads %d, %s writers",
                  label, n, len(df), df["path_id"].nunique() if len(df) else 0, cam.width, cam.height,
-                 ",".join(dataset.modalities), nthreads)
-    prog = _Progress(n, log, label)
+                 ",".join(dataset.modalities), nthreads, writers)
     level = int(dataset.png_compression)
+    nthreads = max(1, int(nthreads))
+    if writers == "process":
+        # cast_rays holds the GIL for its whole call, which starves writer *threads*; writer
+        # processes (forked before the Embree scene exists) encode and write beside it.
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
 
-    def write(path, img):
-        write_png_atomic(path, img, compression=level)
-
-    per = max(1, (1 << 20) // (cam.width * cam.height))
-    # PNG encoding releases the GIL and each atomic write waits on fsync (I/O, not CPU): a few
-    # more writer threads than cores keep the cast busy while files are flushed.
-    pool = ThreadPoolExecutor(max_workers=max(4, 2 * int(nthreads)))
-    pending: list = []
+        pool = ProcessPoolExecutor(max_workers=nthreads, mp_context=mp.get_context("fork"))
+        for f in [pool.submit(_noop) for _ in range(nthreads)]:
+            f.result()
+        per = max(1, (1 << 18) // (cam.width * cam.height))
+    else:
+        # Encoding releases the GIL and each atomic write waits on fsync (I/O, not CPU); short
+        # cast_rays calls let the threads in between them.
+        pool = ThreadPoolExecutor(max_workers=max(4, 2 * nthreads))
+        per = max(1, int(SHARD_BATCH_RAYS) // (cam.width * cam.height))
     try:
+        renderer = Renderer(mesh, cam, nthreads=nthreads, floor_z=floor_z)
+        prog = _Progress(n, log, label)
+        pending: list = []
+        max_pending = 2 if writers == "thread" else 2 * nthreads + 1
         for a in range(0, n, per):
             b = min(n, a + per)
             views = renderer.render(poses[a:b], dataset.modalities)
             batch = []
             for m in dataset.modalities:
-                enc = encode_for_png(m, views[m])
-                for i in range(b - a):
-                    batch.append(pool.submit(write, out_dir / files[m][a + i], enc[i]))
+                names = files[m][a:b]
+                if writers == "process":
+                    batch.append(pool.submit(_write_pngs, str(out_dir), m, names, views[m], level))
+                else:
+                    enc = encode_for_png(m, views[m])
+                    batch += [pool.submit(write_png_atomic, out_dir / names[i], enc[i], level) for i in range(b - a)]
             pending.append((b - a, batch))
-            while len(pending) > 1:
+            while len(pending) >= max_pending:
                 k, futs = pending.pop(0)
                 for f in futs:
                     f.result()
@@ -621,7 +666,7 @@ def render_shard(
         "x": pa.array(poses[:, 0]),
         "y": pa.array(poses[:, 1]),
         "yaw": pa.array(poses[:, 2]),
-        "camera_z": pa.array(np.full(n, renderer.camera_z)),
+        "camera_z": pa.array(np.full(n, camera_z)),
         "action": pa.array(fr["action"].to_numpy().astype(np.int8)),
         "prev_action": pa.array(fr["prev_action"].to_numpy().astype(np.int8)),
         "behavior": pa.array(fr["behavior"].astype(str).tolist(), pa.string()),
@@ -639,7 +684,7 @@ def render_shard(
     meta = {
         "dataset": dataset.to_dict(),
         "camera": {"width": cam.width, "height": cam.height, "fov_deg": cam.fov_deg, "camera_height": cam.height_m,
-                   "floor_z": floor_z, "camera_z": renderer.camera_z,
+                   "floor_z": floor_z, "camera_z": camera_z,
                    "K": cam.K().tolist(), "convention": "OpenCV: x right, y down, z forward; p_cam = R p_world + t; "
                    "world_to_camera = [R|t] row-major; integer pixel coords at pixel centres"},
         "png": {"depth": "uint16 mm, 0 = no hit", "semantic": "uint8 class id, 255 = no hit",
