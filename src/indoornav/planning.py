@@ -25,6 +25,7 @@ overestimates a straight Euclidean distance by at most 2.75 % (about 1 % on aver
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,6 +34,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .floorplan import FloorPlan
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "PlanningError",
@@ -532,13 +535,15 @@ def seed_ompl(seed: int) -> None:
     """Seed OMPL's global RNG (once per process, before any planner exists).
 
     OMPL takes the seed only before its first random number generator is created; later
-    calls cannot make sampling deterministic, so byte-identical runs need a fresh process
-    per shard (Snakemake runs each job in its own process).
+    calls cannot make sampling deterministic (and are ignored here), so byte-identical runs
+    need a fresh process per shard (Snakemake runs each job in its own process).
     """
     from ompl import util as ou
 
     s = int(seed) % (2**32 - 1) + 1
-    if _OMPL_SEEDED and _OMPL_SEEDED[-1] == s:
+    if _OMPL_SEEDED:
+        if _OMPL_SEEDED[0] != s:
+            log.debug("OMPL already seeded with %d in this process; seed %d ignored", _OMPL_SEEDED[0], s)
         return
     ou.setLogLevel(ou.LOG_ERROR)
     ou.RNG.setSeed(s)
@@ -557,9 +562,17 @@ def planner_names() -> list[str]:
     return sorted(out)
 
 
+# Planners that check their termination condition from a helper thread (roadmap planners):
+# they get a pure C++ timed condition (no deterministic iteration limit, see PlannerParams).
+_THREADED_PLANNERS = ("PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPARS", "SPARStwo")
+
+
 @dataclass
 class PlannerParams:
-    planner: str = "RRTConnect"  # any OMPL geometric planner name
+    # any OMPL geometric planner name; RRTConnect stops at its first solution (deterministic
+    # with max_iterations); the optimising planners (RRTstar, PRM, ...) run to time_limit_s
+    # and so are not byte-reproducible
+    planner: str = "RRTConnect"
     time_limit_s: float = 5.0  # wall-clock limit per query
     max_iterations: int = 200_000  # deterministic limit (planner loop iterations) per query
     range_m: float = 0.0  # planner step size (0 = OMPL default)
@@ -694,7 +707,13 @@ class PathPlanner:
                 counter[0] += 1
                 return counter[0] > limit or clock() > tmax
 
-            status = ss.solve(ob.PlannerTerminationCondition(stop))
+            if self.params.planner in _THREADED_PLANNERS:
+                # these evaluate the termination condition in a second thread, where a Python
+                # callable would wait for the GIL forever: a C++ timed condition instead
+                ptc = ob.timedPlannerTerminationCondition(float(self.params.time_limit_s))
+            else:
+                ptc = ob.PlannerTerminationCondition(stop)
+            status = ss.solve(ptc)
             if not ss.haveExactSolutionPath():
                 return PlanResult("timeout", empty, empty, time.perf_counter() - t0,
                                   f"{self.params.planner}: {status} after {counter[0]} iterations")
@@ -712,16 +731,17 @@ class PathPlanner:
         cm = self.cmap
         prm = self.params
         short = shortcut(cm, raw)
+        dense_short = densify(short, prm.band_spacing_m)
         if prm.preferred_clearance_m <= cm.required_clearance or prm.band_iterations == 0:
-            return resample_polyline(short, prm.band_spacing_m)
+            return dense_short
         band = elastic_band(cm, short, prm.preferred_clearance_m, prm.clearance_weight,
                             prm.band_spacing_m, prm.band_iterations)
         if band is None:
-            return resample_polyline(short, prm.band_spacing_m)
+            return dense_short
         keep = shortcut(cm, band, min_clearance=prm.preferred_clearance_m)
-        out = resample_polyline(keep, prm.band_spacing_m)
+        out = densify(keep, prm.band_spacing_m)  # keeps every vertex: no corner is cut
         if not cm.path_valid(out):
-            out = resample_polyline(short, prm.band_spacing_m)
+            return dense_short
         return out
 
 

@@ -793,3 +793,39 @@ def synthetic_floorplan(name: str = "Area_1", seed: int = 42, resolution: float 
         doors |= m
     return FloorPlan(free=free, resolution=resolution, origin=origin, rooms=rooms, doors=doors,
                      room_names={v: k for k, v in ids.items()}, meta={"source": f"synthetic:{name}:{seed}"})
+
+
+def corridor_door_room_plan(resolution: float = 0.05) -> FloorPlan:
+    """A small hand-built floor plan (tests, examples): two offices above a hallway.
+
+    8 x 6 m, walls 0.15 m. hallway_1: x in [0.5, 7.5], y in [0.5, 2.0]; office_1:
+    x in [0.5, 3.5], office_2: x in [4.5, 7.5], both y in [2.15, 5.5], with a wall block
+    between them; 1 m doors in the wall y in [2.0, 2.15] at x in [1.5, 2.5] (office_1) and
+    x in [5.5, 6.5] (office_2). A closed storage_1 (x in [3.65, 4.35], y in [2.3, 5.35]) is
+    unreachable from the rest.
+    """
+    from .classes import room_ids
+
+    w, h = int(round(8.0 / resolution)), int(round(6.0 / resolution))
+    cx = (np.arange(w) + 0.5) * resolution
+    cy = (h - np.arange(h) - 0.5) * resolution
+    X, Y = np.meshgrid(cx, cy)
+
+    def box(x0, x1, y0, y1):
+        return (X > x0) & (X < x1) & (Y > y0) & (Y < y1)
+
+    hall = box(0.5, 7.5, 0.5, 2.0)
+    off1 = box(0.5, 3.5, 2.15, 5.5)
+    off2 = box(4.5, 7.5, 2.15, 5.5)
+    store = box(3.65, 4.35, 2.3, 5.35)
+    door1 = box(1.5, 2.5, 2.0, 2.15)
+    door2 = box(5.5, 6.5, 2.0, 2.15)
+    free = hall | off1 | off2 | store | door1 | door2
+    ids = room_ids(["hallway_1", "office_1", "office_2", "storage_1"])
+    rooms = np.zeros((h, w), np.uint16)
+    rooms[hall] = ids["hallway_1"]
+    rooms[off1] = ids["office_1"]
+    rooms[off2] = ids["office_2"]
+    rooms[store] = ids["storage_1"]
+    return FloorPlan(free=free, resolution=resolution, origin=(0.0, 0.0), rooms=rooms, doors=door1 | door2,
+                     room_names={v: k for k, v in ids.items()}, meta={"source": "corridor_door_room_plan"})
