@@ -729,6 +729,9 @@ def colorize_semantic(sem: np.ndarray) -> np.ndarray:
     return pal[np.asarray(sem, np.uint8)]
 
 
+_ACTION_SHORT = {0: "STOP", 1: "FORWARD", 2: "LEFT", 3: "RIGHT"}
+
+
 def frame_strip(
     shard_dir,
     path_id: int | None = None,
@@ -749,7 +752,6 @@ def frame_strip(
     import pandas as pd
     from pathlib import Path
 
-    from .actions import ACTIONS
     from .io import read_png
 
     shard_dir = Path(shard_dir)
@@ -785,7 +787,7 @@ def frame_strip(
             img = cv2.resize(img, (img.shape[1] * scale, img.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
             if m == mods[0] and caption:
                 a = int(g.loc[i, "action"])
-                label = f"step {int(g.loc[i, 'step'])}: {ACTIONS[a] if 0 <= a < len(ACTIONS) else a}"
+                label = f"{int(g.loc[i, 'step'])}: {_ACTION_SHORT.get(a, str(a))}"
                 bar = np.full((16, img.shape[1], 3), 255, np.uint8)
                 fs = min(0.4, 0.4 * img.shape[1] / 128)
                 cv2.putText(bar, label, (2, 12), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 1, cv2.LINE_AA)
