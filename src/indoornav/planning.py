@@ -91,7 +91,8 @@ class ClearanceMap:
         dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
         clearance = np.maximum(dist.astype(np.float64) - 0.5, 0.0) * float(plan.resolution)
         clearance[~free] = 0.0
-        valid = clearance >= float(robot_radius) + float(margin) - 1e-9
+        # cv2 works in float32: allow its rounding (~1e-7 m) at the threshold
+        valid = clearance >= float(robot_radius) + float(margin) - 1e-6
         return ClearanceMap(plan=plan, robot_radius=float(robot_radius), margin=float(margin),
                             clearance=clearance, valid=valid)
 
@@ -465,6 +466,8 @@ def densify(points: np.ndarray, step: float) -> np.ndarray:
         return p.copy()
     out = [p[:1]]
     for a, b in zip(p[:-1], p[1:]):
+        if math.hypot(*(b - a)) < 1e-12:
+            continue  # repeated vertex
         n = max(1, int(math.ceil(math.hypot(*(b - a)) / step)))
         t = np.arange(1, n + 1)[:, None] / n
         out.append(a + t * (b - a))

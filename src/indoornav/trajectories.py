@@ -37,6 +37,7 @@ from .planning import (
     PathPlanner,
     PlannerParams,
     PlanningError,
+    densify,
     geodesic_distance_field,
     path_length,
     resample_polyline,
@@ -228,8 +229,9 @@ def rollout_path(cmap: ClearanceMap, path: np.ndarray, start_yaw: float, space: 
 
 
 def dense_path_table(path: np.ndarray, spacing: float) -> dict[str, np.ndarray]:
-    """The continuous path resampled every ``spacing`` metres with its tangent yaw and arc length."""
-    p = resample_polyline(path, spacing)
+    """The continuous path with points every <= ``spacing`` metres (all planned vertices
+    kept, so it is exactly the validated polyline), its tangent yaw and arc length."""
+    p = densify(path, spacing)
     d = np.diff(p, axis=0)
     yaw = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(0)
     yaw = np.concatenate([yaw, yaw[-1:]]) if len(yaw) else np.zeros(len(p))
@@ -297,27 +299,42 @@ class ExpertPolicy:
         return pts
 
     def act(self, x: float, y: float, yaw: float) -> int:
+        """The expert action at a pose.
+
+        Target bearing: toward the goal when it is within ``lookahead`` and in sight, else
+        toward the farthest visible point of the field's descent. Among the headings the
+        robot can reach by whole turns (yaw + k * turn) it picks the one nearest the bearing
+        whose FORWARD step is valid: FORWARD if that is the current heading, else one turn
+        toward it. The lattice of reachable headings does not change while turning, so the
+        choice does not flip between steps (no left-right dithering).
+        """
         gx, gy = self.goal
         dg = math.hypot(gx - x, gy - y)
         if dg <= self.success_distance - 1e-3:
             return STOP
         cm = self.cmap
         if dg <= self.lookahead and cm.motion_valid((x, y), (gx, gy)):
-            carrots = [(gx, gy)]
+            carrot = (gx, gy)
         else:
             trace = self._descent(x, y)
             if not trace:
                 return STOP  # unreachable goal: nothing better to do
-            carrots = [p for p in trace[::-1] if cm.motion_valid((x, y), p)] or [trace[0]]
-            carrots = carrots[:1] + [trace[min(len(trace) - 1, 4)]]
-        for carrot in carrots:
-            a, err = _decide(x, y, yaw, carrot, self.space)
-            if a != MOVE_FORWARD:
-                return a
-            nx, ny, _ = apply_action(x, y, yaw, MOVE_FORWARD, self.space)
-            if cm.motion_valid((x, y), (nx, ny)):
-                return MOVE_FORWARD
-        err = float(wrap_angle(math.atan2(carrots[0][1] - y, carrots[0][0] - x) - yaw))
+            seen = [p for p in trace[::-1] if cm.motion_valid((x, y), p)]
+            carrot = seen[0] if seen else trace[0]
+        bearing = math.atan2(carrot[1] - y, carrot[0] - x)
+        turn = self.space.turn_angle
+        n = max(1, int(round(math.pi / turn)))
+        ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
+        step = self.space.forward_step
+        for k in ks:
+            h = yaw + k * turn
+            if abs(float(wrap_angle(h - bearing))) > 0.5 * math.pi:
+                break
+            if cm.motion_valid((x, y), (x + step * math.cos(h), y + step * math.sin(h))):
+                if k == 0:
+                    return MOVE_FORWARD
+                return TURN_LEFT if k > 0 else TURN_RIGHT
+        err = float(wrap_angle(bearing - yaw))
         return TURN_LEFT if err >= 0 else TURN_RIGHT
 
 
