@@ -37,3 +37,15 @@ def small_area_files(tmp_path_factory):
     params = FloorPlanParams()
     plan = build_floorplan(d / "points.parquet", d / "rooms.csv", params)
     return {"dir": d, "area": area, "plan": plan, "params": params}
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """The tiny config run once to the end, uninterrupted: the reference of the workflow tests."""
+    from workflow_utils import TINY, run_workflow, write_config
+
+    d = tmp_path_factory.mktemp("tiny_run")
+    cfg = write_config(d / "tiny.yaml", TINY)
+    res = run_workflow(d, cfg, timeout=1500)
+    assert res.returncode == 0, res.stderr[-4000:]
+    return d, cfg

@@ -26,13 +26,13 @@ def test_config_typo_is_rejected_with_suggestion(tmp_path):
 
 
 @pytest.mark.slow
-def test_tiny_end_to_end_run_then_nothing_to_do(tmp_path):
-    cfg = write_config(tmp_path / "tiny.yaml", TINY)
-    res = run_workflow(tmp_path, cfg)
-    assert res.returncode == 0, res.stderr[-3000:]
+def test_tiny_end_to_end_run_then_nothing_to_do(tiny_run):
+    d, cfg = tiny_run
     for area in TINY["areas"]:
-        check = json.loads((tmp_path / f"results/floorplans/{area}/ground_truth_check.json").read_text())
+        check = json.loads((d / f"results/floorplans/{area}/ground_truth_check.json").read_text())
         assert check["iou"] >= 0.95
-        assert (tmp_path / f"logs/floorplans/{area}.log").stat().st_size > 0
+        assert (d / f"logs/floorplans/{area}.log").stat().st_size > 0
+    summary = json.loads((d / "results/eval/rgbd64/cnn_gru/summary.json").read_text())
+    assert summary
     # A rerun with nothing changed plans no job.
-    assert planned_jobs(tmp_path, cfg) == []
+    assert planned_jobs(d, cfg) == []

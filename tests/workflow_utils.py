@@ -12,10 +12,17 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).parent / "snakemake")
 
+# A tiny but complete run: three small synthetic floors (train on two, test on the third),
+# a few paths, 32x32 renders, a small network, a few evaluation episodes.
 TINY = {
     "seed": 7,
-    "areas": ["Area_1", "Area_2"],
+    "areas": ["Area_1", "Area_2", "Area_3"],
     "scenes": {"synthetic": {"width_range": [13.0, 14.0], "depth_range": [10.0, 11.0], "density": 900}},
+    "trajectories": {"paths_per_area": 6, "n_shards": 2, "min_geodesic_m": 2.0, "max_geodesic_m": 10.0},
+    "datasets": {"rgbd64": {"width": 32, "height": 32, "modalities": ["rgb", "depth"]}},
+    "models": {"cnn_gru": {"encoder_channels": [8, 16], "hidden": 32}},
+    "learning": {"epochs": 3, "batch_size": 64},
+    "evaluation": {"episodes_per_area": 4, "max_steps": 150, "baselines": ["expert", "random"]},
 }
 
 
@@ -53,3 +60,7 @@ def run_workflow(workdir: Path, configfile: Path, *extra: str, timeout: int = 90
            "--cores", "2", *extra]
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def unlock(workdir: Path, configfile: Path) -> None:
+    run_workflow(workdir, configfile, "--unlock", timeout=120)

@@ -32,6 +32,26 @@ def area_source(area):
     )
 
 
+def areas_of(*sources):
+    return [a for a in AREAS if area_source(a)[0] in sources]
+
+
+def area_regex(areas):
+    """A wildcard constraint matching exactly these areas (nothing when empty)."""
+    return "|".join(areas) if areas else "(?!x)x"
+
+
+POINT_AREAS = area_regex(areas_of("synthetic", "s3dis"))
+IMPORTED_AREAS = area_regex(areas_of("stanford2d3ds", "rosmap", "unlabelled"))
+MAP_AREAS = area_regex(areas_of("rosmap"))
+NOT_MAP_AREAS = area_regex([a for a in AREAS if area_source(a)[0] != "rosmap"])
+
+
+def import_options(area):
+    over = config["scenes"].get("per_area", {}).get(area, {})
+    return {k: over[k] for k in ("density", "wall_height", "reconstruct", "up") if k in over}
+
+
 def synthetic_areas():
     return [a for a in AREAS if area_source(a)[0] == "synthetic"]
 

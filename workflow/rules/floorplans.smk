@@ -1,5 +1,7 @@
 rule floorplan:
     """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
+    wildcard_constraints:
+        area=NOT_MAP_AREAS,
     input:
         points="results/scenes/{area}/points.parquet",
         rooms="results/scenes/{area}/rooms.csv",
@@ -48,3 +50,29 @@ rule floorplan_check:
         runtime=5,
     script:
         "../scripts/floorplan_check.py"
+
+
+rule floorplan_from_map:
+    """A map-only area (ROS map_server): the map is the floor plan, exactly."""
+    wildcard_constraints:
+        area=MAP_AREAS,
+    input:
+        points="results/scenes/{area}/points.parquet",
+    output:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        png="results/floorplans/{area}/floorplan.png",
+        rooms="results/floorplans/{area}/rooms.png",
+        doors="results/floorplans/{area}/doors.png",
+        preview="results/floorplans/{area}/preview.png",
+    params:
+        preview_scale=config["floorplan"]["preview_scale"],
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/floorplans/{area}.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=5,
+    script:
+        "../scripts/import_scene.py"

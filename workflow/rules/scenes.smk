@@ -24,6 +24,8 @@ rule synthesize:
 
 rule ingest_points:
     """Read an S3DIS area (text points) into points.parquet and rooms.csv, streaming room by room."""
+    wildcard_constraints:
+        area=POINT_AREAS,
     input:
         ingest_points_input,
     output:
@@ -48,6 +50,8 @@ rule ingest_points:
 
 rule ingest_mesh:
     """Parse the area's 2D-3D-S semantic.obj once (y-up to z-up) into mesh.ply + mesh_labels.parquet."""
+    wildcard_constraints:
+        area=POINT_AREAS,
     input:
         obj=area_mesh_obj,
         rooms="results/scenes/{area}/rooms.csv",
@@ -66,3 +70,53 @@ rule ingest_mesh:
         runtime=30,
     script:
         "../scripts/ingest_mesh.py"
+
+
+rule import_scene:
+    """Areas from a 2D-3D-S mesh alone, a ROS map or an unlabelled scan: points, rooms and a mesh."""
+    wildcard_constraints:
+        area=IMPORTED_AREAS,
+    input:
+        lambda wc: area_source(wc.area)[1],
+    output:
+        points="results/scenes/{area}/points.parquet",
+        rooms="results/scenes/{area}/rooms.csv",
+    params:
+        source=lambda wc: area_source(wc.area)[0],
+        options=lambda wc: import_options(wc.area),
+        seed=config["seed"],
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/scenes/{area}.import.log",
+    benchmark:
+        "benchmarks/scenes/{area}.import.tsv"
+    threads: 2
+    resources:
+        mem_mb=8000,
+        runtime=30,
+    script:
+        "../scripts/import_scene.py"
+
+
+rule import_mesh:
+    """The mesh of an imported area for renders (the source's mesh, an extruded map, or a reconstruction)."""
+    wildcard_constraints:
+        area=IMPORTED_AREAS,
+    input:
+        points="results/scenes/{area}/points.parquet",
+    output:
+        ply="results/scenes/{area}/mesh.ply",
+        labels="results/scenes/{area}/mesh_labels.parquet",
+    params:
+        source=lambda wc: area_source(wc.area)[0],
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/scenes/{area}.import_mesh.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/import_scene.py"

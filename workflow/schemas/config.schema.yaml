@@ -23,7 +23,7 @@ properties:
     properties:
       source:
         type: string
-        enum: [synthetic, s3dis]
+        enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled]
         default: synthetic
         description: Scene source of every area not listed in per_area.
       root:
@@ -51,9 +51,13 @@ properties:
           type: object
           additionalProperties: false
           properties:
-            source: {type: string, enum: [synthetic, s3dis]}
-            root: {type: string}
+            source: {type: string, enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled]}
+            root: {type: string, description: "s3dis: the folder holding the area; stanford2d3ds: the semantic.obj; rosmap: the map yaml; unlabelled: the scan file"}
             mesh_root: {type: [string, "null"]}
+            density: {type: number, exclusiveMinimum: 0, description: "stanford2d3ds / rosmap: points per m^2 sampled on the mesh"}
+            wall_height: {type: number, exclusiveMinimum: 0, description: "rosmap: height of the extruded walls and ceiling (m)"}
+            reconstruct: {type: [string, "null"], enum: [poisson, ball_pivoting, null], description: "unlabelled point clouds: surface reconstruction for renders"}
+            up: {type: string, description: "unlabelled: up axis, auto or one of x, y, z, -x, -y, -z"}
       synthetic:
         type: object
         additionalProperties: false
