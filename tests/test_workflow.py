@@ -36,3 +36,19 @@ def test_tiny_end_to_end_run_then_nothing_to_do(tiny_run):
     assert summary
     # A rerun with nothing changed plans no job.
     assert planned_jobs(d, cfg) == []
+
+
+@pytest.mark.slow
+def test_changing_one_variant_reruns_only_its_jobs(tiny_run, tmp_path):
+    """A new image size of the dataset variant re-plans its renders, training and evaluation only."""
+    import copy
+
+    d, _ = tiny_run
+    cfg = copy.deepcopy(TINY)
+    cfg["datasets"]["rgbd64"]["width"] = 40
+    changed = write_config(tmp_path / "changed.yaml", cfg)
+    rules = sorted({r for r, _ in planned_jobs(d, changed)})
+    assert set(rules) <= {"render", "render_summary", "render_strip", "train", "dagger", "evaluate", "all"}
+    assert {"render", "train", "evaluate"} <= set(rules)
+    # Nothing upstream of the renders moves.
+    assert not {"synthesize", "ingest_points", "floorplan", "trajectories"} & set(rules)
