@@ -2,17 +2,6 @@
 # per trajectory shard and dataset variant, ray cast on the CPU (Embree) over the area's mesh.
 
 
-def render_datasets():
-    """Dataset variants the default target renders (config default_datasets, else all)."""
-    return list(config.get("default_datasets") or DATASETS)
-
-
-def render_frames(dataset):
-    return [
-        f"results/renders/{dataset}/{a}/{s}/frames.parquet" for a in AREAS for s in SHARDS
-    ]
-
-
 rule render:
     """Keyframes of one shard: rgb/depth/semantic PNGs in the shard folder, then frames.parquet (written last)."""
     input:
@@ -23,19 +12,19 @@ rule render:
         floorplan_png="results/floorplans/{area}/floorplan.png",
     output:
         frames="results/renders/{dataset}/{area}/{shard}/frames.parquet",
-    params:
-        dataset=lambda wc: config["datasets"][wc.dataset],
-        camera_height=config["robot"]["camera_height"],
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/renders/{dataset}/{area}/{shard}.log",
     benchmark:
         "benchmarks/renders/{dataset}/{area}/{shard}.tsv"
+    conda:
+        "../envs/indoornav.yaml"
     threads: 2
     resources:
         mem_mb=3000,
         runtime=60,
+    params:
+        dataset=lambda wc: config["datasets"][wc.dataset],
+        camera_height=config["robot"]["camera_height"],
     script:
         "../scripts/render.py"
 
@@ -43,13 +32,17 @@ rule render:
 rule render_summary:
     """A dataset variant as one target: frames per area and shard, and its camera."""
     input:
-        frames=lambda wc: render_frames(wc.dataset),
+        frames=lambda wc: [
+            f"results/renders/{wc.dataset}/{a}/{s}/frames.parquet"
+            for a in AREAS
+            for s in SHARDS
+        ],
     output:
         "results/renders/{dataset}/summary.json",
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/renders/{dataset}/summary.log",
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=1000,
@@ -66,28 +59,41 @@ rule render_strip:
         path=report(
             "results/renders/{dataset}/{area}/strip.png",
             category="Renders",
-            labels={"dataset": "{dataset}", "area": "{area}", "frames": "along the path"},
+            labels={
+                "dataset": "{dataset}",
+                "area": "{area}",
+                "frames": "along the path",
+            },
         ),
         turn=report(
             "results/renders/{dataset}/{area}/strip_turn.png",
             category="Renders",
-            labels={"dataset": "{dataset}", "area": "{area}", "frames": "initial turn"},
+            labels={
+                "dataset": "{dataset}",
+                "area": "{area}",
+                "frames": "initial turn",
+            },
         ),
-    params:
-        n=8,
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/renders/{dataset}/{area}/strip.log",
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=1000,
         runtime=5,
+    params:
+        n=8,
     script:
         "../scripts/render.py"
 
 
+# The default target renders config default_datasets (else every dataset variant).
 EXTRA_TARGETS.append(
-    lambda: [f"results/renders/{d}/summary.json" for d in render_datasets()]
-    + [f"results/renders/{d}/{a}/strip.png" for d in render_datasets() for a in AREAS]
+    lambda: [
+        f
+        for d in (config.get("default_datasets") or DATASETS)
+        for f in [f"results/renders/{d}/summary.json"]
+        + [f"results/renders/{d}/{a}/strip.png" for a in AREAS]
+    ]
 )
