@@ -404,3 +404,48 @@ def test_shard_inputs_checked_and_goal_columns_used(area_dir, tmp_path):
     steps.iloc[:0].to_parquet(tmp_path / "e.parquet")
     summ = render_shard(tmp_path / "e.parquet", *args, tmp_path / "o3", spec)
     assert summ["frames"] == 0 and len(pd.read_parquet(tmp_path / "o3" / "frames.parquet")) == 0
+
+
+def test_synthetic_area_depth_and_classes_match_its_boxes():
+    """Views inside a generated office floor against the generator's true geometry (its boxes)."""
+    synthetic = pytest.importorskip("indoornav.scenes.synthetic")
+    params = synthetic.SyntheticParams(width_range=(20.0, 22.0), depth_range=(16.0, 18.0))
+    area = synthetic.generate_area("Area_1", seed=7, params=params)
+    mesh, _ = synthetic.area_mesh(area)
+    boxes = [b for b in area.boxes if any(b.faces)]
+    lo = np.array([b.lo for b in boxes])
+    hi = np.array([b.hi for b in boxes])
+    cls = np.array([CLASS_ID[b.cls] for b in boxes])
+    cam = CameraSpec(32, 24, 90.0, 0.8)
+    z = area.floor_z + 0.8
+    rng = np.random.default_rng(3)
+    poses = []
+    while len(poses) < 12:
+        r = area.rooms[rng.integers(len(area.rooms))].rect
+        x, y = rng.uniform(r[0] + 0.3, r[2] - 0.3), rng.uniform(r[1] + 0.3, r[3] - 0.3)
+        p = np.array([x, y, z])
+        if not ((p > lo - 0.05) & (p < hi + 0.05)).all(axis=1).any():  # not in or next to a box
+            poses.append((x, y, rng.uniform(-math.pi, math.pi)))
+    out = Renderer(mesh, cam, nthreads=1, floor_z=area.floor_z).render(np.array(poses), ("depth", "semantic"))
+    agree = total = 0
+    for i, (x, y, yaw) in enumerate(poses):
+        # slab test of every pixel ray against every box: first entry distance
+        vv, uu = np.mgrid[0 : cam.height, 0 : cam.width].astype(np.float64)
+        a, b = (uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy
+        d = np.stack([a * math.sin(yaw) + math.cos(yaw), -a * math.cos(yaw) + math.sin(yaw), -b], -1).reshape(-1, 1, 3)
+        o = np.array([x, y, z])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (lo[None] - o) / d, (hi[None] - o) / d
+        tn = np.nanmax(np.minimum(t1, t2), axis=2)
+        tf = np.nanmin(np.maximum(t1, t2), axis=2)
+        tn[(tf < tn) | (tf <= 0)] = np.inf
+        k = np.argmin(tn, axis=1)
+        t = tn[np.arange(len(k)), k]  # d has unit forward component: t is the z-depth
+        got = out["depth"][i].ravel().astype(np.float64)
+        ok = np.isfinite(t) & (np.abs(got - t) < 1e-3)
+        agree += ok.sum()
+        total += len(t)
+        # where the depth agrees, the class is the box's (boxes of different classes can touch)
+        assert (out["semantic"][i].ravel()[ok] == cls[k[ok]]).mean() > 0.97
+    assert agree / total > 0.99, agree / total
+    assert len(np.unique(out["semantic"])) >= 5  # walls, floor, ceiling, doors, furniture...
