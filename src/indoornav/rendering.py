@@ -39,6 +39,7 @@ the z-depth itself.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
@@ -612,7 +613,7 @@ def render_shard(
                  label, n, len(df), df["path_id"].nunique() if len(df) else 0, cam.width, cam.height,
                  ",".join(dataset.modalities), nthreads, writers)
     level = int(dataset.png_compression)
-    nthreads = max(1, int(nthreads))
+    nthreads = int(nthreads) if int(nthreads) > 0 else (os.cpu_count() or 1)
     if writers == "process":
         # cast_rays holds the GIL for its whole call, which starves writer *threads*; writer
         # processes (forked before the Embree scene exists) encode and write beside it.
