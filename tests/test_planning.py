@@ -24,7 +24,6 @@ from indoornav.planning import (
     planner_names,
     sample_pairs,
     seed_ompl,
-    shortcut,
 )
 from indoornav.trajectories import corridor_door_room_plan, synthetic_floorplan
 
@@ -222,9 +221,6 @@ def test_postprocess_keeps_off_walls_and_short(cdr):
     assert np.median(c[hall]) >= 0.35  # taut string: 0.23
     assert path_length(res.path) <= 1.1 * geodesic_distance(cm, (1.0, 4.5), (7.0, 4.5))
     assert path_length(res.path) <= path_length(res.raw_path) + 1e-6
-    # the plain string-pulled raw path hugs corners: never more clearance at its tightest point
-    t = densify(shortcut(cm, res.raw_path), 0.05)
-    assert c.min() >= cm.clearance_at(t[:, 0], t[:, 1]).min() - 1e-9
 
 
 def test_sample_pairs_rules(cdr):

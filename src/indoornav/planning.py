@@ -340,21 +340,23 @@ def _row_propagate(r: np.ndarray, co: np.ndarray, tmp: np.ndarray) -> None:
     np.minimum(r, tmp, out=r)
 
 
-def _sweepers(valid: np.ndarray, cost: np.ndarray | None, cache: dict | None):
-    if cache is not None and cost is None and "sweepers" in cache:
-        return cache["sweepers"]
+def _sweepers(valid: np.ndarray, cost: np.ndarray | None, cache: dict | None, key: Any = "sweepers"):
+    if cache is not None and key in cache:
+        return cache[key]
     h, w = valid.shape
     c = np.ones((h, w), np.float64) if cost is None else np.asarray(cost, np.float64)
     c = np.where(valid, c, np.inf)
     out = (_Sweeper(valid, c), _Sweeper(np.ascontiguousarray(valid.T), np.ascontiguousarray(c.T)))
-    if cache is not None and cost is None:
-        cache["sweepers"] = out
+    if cache is not None:
+        for old in [k for k in cache if k != "sweepers" and k != key][:-1]:
+            del cache[old]  # keep the plain edges and at most two weighted sets
+        cache[key] = out
     return out
 
 
 def _distance_field_grid(valid: np.ndarray, sources: Sequence[tuple[int, int]], resolution: float,
                          cost: np.ndarray | None = None, max_cycles: int = 10_000,
-                         cache: dict | None = None) -> np.ndarray:
+                         cache: dict | None = None, cache_key: Any = "sweepers") -> np.ndarray:
     """Exact shortest 16-connected path lengths (x resolution) from ``sources`` to every cell.
 
     Bellman-Ford in sweeps: rows top-down and bottom-up, then columns left-right and
@@ -362,7 +364,7 @@ def _distance_field_grid(valid: np.ndarray, sources: Sequence[tuple[int, int]], 
     a whole cycle changes nothing (the fixed point is the exact shortest-path distance).
     """
     h, w = valid.shape
-    rows, cols = _sweepers(valid, cost, cache)
+    rows, cols = _sweepers(valid, cost, cache, cache_key)
     Dp = np.full((h + 4, w + 4), np.inf)
     Dt = np.full((w + 4, h + 4), np.inf)
     for (r, c) in sources:
@@ -403,14 +405,16 @@ def _distance_field_grid(valid: np.ndarray, sources: Sequence[tuple[int, int]], 
 
 
 def geodesic_distance_field(cmap: ClearanceMap, goal_xy, cost: np.ndarray | None = None,
-                            max_distance: float | None = None) -> np.ndarray:
+                            max_distance: float | None = None, cost_key: Any = None) -> np.ndarray:
     """Shortest feasible distance (metres) from every cell to ``goal_xy`` on the inflated map.
 
     Returns an (H, W) float64 array, ``inf`` where unreachable (or invalid). The goal cell is
     0. ``cost`` is an optional per-cell cost factor (>= 1 recommended) that makes the field a
     weighted distance (the expert uses it to prefer clearance). ``max_distance`` crops the
     computation to the box that can hold distances up to it (exact for values <= it; values
-    beyond are ``inf`` or over-estimates).
+    beyond are ``inf`` or over-estimates). The move costs of the whole map are cached on
+    ``cmap`` (for ``cost=None``, or under ``cost_key`` for a weighted field), which makes
+    later fields of the same map about twice as fast.
     Raises PlanningError when the goal is not a valid position.
     """
     gx, gy = float(goal_xy[0]), float(goal_xy[1])
@@ -428,9 +432,11 @@ def geodesic_distance_field(cmap: ClearanceMap, goal_xy, cost: np.ndarray | None
         if (box[1] - box[0]) * (box[3] - box[2]) < 0.4 * h * w:
             r0, r1, c0, c1 = box
     sub_cost = None if cost is None else np.asarray(cost)[r0:r1, c0:c1]
-    cache = cmap._field_cache if (r0, r1, c0, c1) == (0, h, 0, w) else None
+    whole = (r0, r1, c0, c1) == (0, h, 0, w)
+    cache = cmap._field_cache if whole and (cost is None or cost_key is not None) else None
+    key = "sweepers" if cost is None else ("cost", cost_key)
     out[r0:r1, c0:c1] = _distance_field_grid(cmap.valid[r0:r1, c0:c1], [(row - r0, col - c0)],
-                                             cmap.resolution, sub_cost, cache=cache)
+                                             cmap.resolution, sub_cost, cache=cache, cache_key=key)
     return out
 
 

@@ -264,7 +264,8 @@ class ExpertPolicy:
         self.lookahead = float(lookahead)
         pref = max(float(preferred_clearance), 1e-6)
         cost = 1.0 + clearance_weight * np.maximum(pref - cmap.clearance, 0.0) / pref
-        self.field = geodesic_distance_field(cmap, self.goal, cost=cost)
+        self.field = geodesic_distance_field(cmap, self.goal, cost=cost,
+                                             cost_key=("clearance", pref, float(clearance_weight)))
 
     def distance_to_go(self, x: float, y: float) -> float:
         """Weighted field value at (x, y) (inf when unreachable)."""
@@ -319,8 +320,7 @@ class ExpertPolicy:
             trace = self._descent(x, y)
             if not trace:
                 return STOP  # unreachable goal: nothing better to do
-            seen = [p for p in trace[::-1] if cm.motion_valid((x, y), p)]
-            carrot = seen[0] if seen else trace[0]
+            carrot = next((p for p in trace[::-1] if cm.motion_valid((x, y), p)), trace[0])
         bearing = math.atan2(carrot[1] - y, carrot[0] - x)
         turn = self.space.turn_angle
         n = max(1, int(round(math.pi / turn)))
