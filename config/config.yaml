@@ -25,3 +25,21 @@ actions:
   forward_step: 0.25
   turn_angle_deg: 10.0
   success_distance: 0.2
+
+# Dataset variants: each renders into results/renders/<name>/ and is its own target.
+# default_datasets are built by `make run`; the others on request, e.g.
+#   .venv/bin/snakemake --cores 2 results/renders/rgbd128/summary.json
+datasets:
+  rgbd64:
+    width: 64
+    height: 64
+    fov_deg: 90
+    modalities: [rgb, depth, semantic]
+    keyframes: {mode: every_k, every_k: 1}
+  rgbd128:
+    width: 128
+    height: 128
+    fov_deg: 90
+    modalities: [rgb, depth, semantic]
+    keyframes: {mode: distance_angle, distance_m: 0.5, angle_deg: 30}
+default_datasets: [rgbd64]

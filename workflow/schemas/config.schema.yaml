@@ -110,10 +110,31 @@ properties:
     additionalProperties: true
   datasets:
     type: object
+    description: Dataset variants (renders), each its own set of targets.
     default:
       rgbd64: {}
     additionalProperties:
       type: object
+      additionalProperties: false
+      properties:
+        width: {type: integer, minimum: 1, default: 64, description: Image width (pixels).}
+        height: {type: integer, minimum: 1, default: 64, description: Image height (pixels).}
+        fov_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180, default: 90.0, description: Horizontal field of view.}
+        modalities:
+          type: array
+          items: {type: string, enum: [rgb, depth, semantic, instance, room]}
+          minItems: 1
+          default: [rgb, depth, semantic]
+        png_compression: {type: integer, minimum: 0, maximum: 9, default: 1, description: zlib level of the PNGs.}
+        keyframes:
+          type: object
+          additionalProperties: false
+          default: {}
+          properties:
+            mode: {type: string, enum: [every_k, distance_angle], default: every_k}
+            every_k: {type: integer, minimum: 1, default: 1}
+            distance_m: {type: number, exclusiveMinimum: 0, default: 0.5}
+            angle_deg: {type: number, exclusiveMinimum: 0, default: 30.0}
   default_datasets:
     type: array
     items: {type: string}
