@@ -582,8 +582,8 @@ class PlannerParams:
     # with max_iterations); the optimising planners (RRTstar, PRM, ...) run to time_limit_s
     # and so are not byte-reproducible
     planner: str = "RRTConnect"
-    time_limit_s: float = 5.0  # wall-clock limit per query
-    max_iterations: int = 200_000  # deterministic limit (planner loop iterations) per query
+    time_limit_s: float = 60.0  # wall-clock safety limit per query (machine dependent)
+    max_iterations: int = 300_000  # deterministic limit (planner loop iterations) per query; binds first
     range_m: float = 0.0  # planner step size (0 = OMPL default)
     postprocess: bool = True  # shortcut + clearance elastic band + clearance-keeping shortcut
     preferred_clearance_m: float = 0.5  # push the path up to this clearance
@@ -638,6 +638,7 @@ class PlanResult:
     raw_path: np.ndarray  # (M, 2) planner output before post-processing
     plan_time_s: float  # wall clock (non-deterministic; never put into hashed tables)
     message: str = ""
+    iterations: int = 0  # planner loop iterations (termination-condition checks)
 
 
 class PathPlanner:
@@ -698,6 +699,7 @@ class PathPlanner:
             return PlanResult("unreachable", empty, empty, 0.0,
                               "start and goal lie in different connected regions of the inflated free space")
         t0 = time.perf_counter()
+        counter = [0]
         if cm.motion_valid((sx, sy), (gx, gy)):
             raw = np.array([[sx, sy], [gx, gy]])
         else:
@@ -708,7 +710,6 @@ class PathPlanner:
             gs[0], gs[1] = gx, gy
             ss.setStartAndGoalStates(st, gs)
             ss.setPlanner(self._make_planner())
-            counter = [0]
             limit, tmax = int(self.params.max_iterations), t0 + float(self.params.time_limit_s)
             clock = time.perf_counter
 
@@ -725,11 +726,11 @@ class PathPlanner:
             status = ss.solve(ptc)
             if not ss.haveExactSolutionPath():
                 return PlanResult("timeout", empty, empty, time.perf_counter() - t0,
-                                  f"{self.params.planner}: {status} after {counter[0]} iterations")
+                                  f"{self.params.planner}: {status} after {counter[0]} iterations", counter[0])
             sol = ss.getSolutionPath()
             raw = np.array([[sol.getState(i)[0], sol.getState(i)[1]] for i in range(sol.getStateCount())])
         path = self.postprocess(raw) if self.params.postprocess else raw
-        return PlanResult("ok", path, raw, time.perf_counter() - t0)
+        return PlanResult("ok", path, raw, time.perf_counter() - t0, "", counter[0])
 
     # -- post-processing --------------------------------------------------------------
     def postprocess(self, raw: np.ndarray) -> np.ndarray:
