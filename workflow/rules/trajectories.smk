@@ -23,11 +23,6 @@ rule trajectories:
         dense="results/trajectories/{area}/{shard}.dense.parquet",
         # wall-clock planning times: the one non-deterministic file of this stage
         timings="results/trajectories/{area}/{shard}.timings.parquet",
-    params:
-        seed=config["seed"],
-        trajectories=config["trajectories"],
-        robot=config["robot"],
-        actions=config["actions"],
     log:
         "logs/trajectories/{area}/{shard}.log",
     benchmark:
@@ -36,6 +31,11 @@ rule trajectories:
     resources:
         mem_mb=3000,
         runtime=30,
+    params:
+        seed=config["seed"],
+        trajectories=config["trajectories"],
+        robot=config["robot"],
+        actions=config["actions"],
     script:
         "../scripts/trajectories.py"
 
@@ -44,17 +44,19 @@ rule trajectories_preview:
     """A few planned paths of an area drawn on its floor plan (start blue, goal green)."""
     input:
         yaml="results/floorplans/{area}/floorplan.yaml",
-        dense=lambda wc: [f"results/trajectories/{wc.area}/{s}.dense.parquet" for s in SHARDS],
+        dense=lambda wc: [
+            f"results/trajectories/{wc.area}/{s}.dense.parquet" for s in SHARDS
+        ],
     output:
         "results/trajectories/{area}/preview.png",
-    params:
-        n_paths=config["trajectories"].get("preview_paths", 6),
     log:
         "logs/trajectories/{area}/preview.log",
     threads: 1
     resources:
         mem_mb=1000,
         runtime=5,
+    params:
+        n_paths=config["trajectories"].get("preview_paths", 6),
     script:
         "../scripts/trajectories.py"
 
