@@ -106,7 +106,7 @@ def test_shards_all_poses_valid_and_stop_at_goal(cdr_dir, cdr_shards):
         # per-path table consistent with the steps
         for r in paths.itertuples():
             g = steps[steps.path_id == r.path_id]
-            assert r.n_steps == len(g)
+            assert r.n_steps == len(g) or (r.status != "ok" and len(g) == 0)
             if r.status == "ok":
                 assert r.min_clearance_m >= 0.23 - 1e-6 and r.median_clearance_m >= r.min_clearance_m
                 assert r.length_m >= r.euclidean_m - 1e-9 and r.geodesic_m >= r.euclidean_m - 1e-9

@@ -4,9 +4,11 @@ One shard (``shard_007``) of one area draws its start/goal pairs with
 ``derive_seed(seed, area, shard)``, plans each with OMPL (see :mod:`indoornav.planning`),
 rolls the expert out with Habitat's discrete actions and writes, atomically:
 
-* ``{shard}.parquet`` -- one row per expert step: path_id, step, x, y, yaw, row, col, action
-  (taken at this pose; the last step is STOP), room, room_name, behavior, goal_x, goal_y;
-* ``{shard}.paths.parquet`` -- one row per pair, failures included with their status;
+* ``{shard}.parquet`` -- one row per expert step of the successful paths: path_id, step, x,
+  y, yaw, row, col, action (taken at this pose; the last step is STOP), room, room_name,
+  behavior, goal_x, goal_y;
+* ``{shard}.paths.parquet`` -- one row per pair, failures included with their status
+  (ok / timeout / unreachable / invalid_start / invalid_goal / rollout_failed) and message;
 * ``{shard}.dense.parquet`` -- the continuous planned path: path_id, idx, x, y, yaw, s;
 * ``{shard}.timings.parquet`` -- path_id, plan_time_s: wall clock, the one file of this stage
   that is *not* deterministic (never hash it).
@@ -501,13 +503,15 @@ def records_to_tables(records: list[PathRecord], cmap: ClearanceMap, params: Tra
         n_steps = 0
         ro_len = float("nan")
         if ro is not None and len(ro.actions):
+            n_steps = len(ro.actions)
+            ro_len = ro.length_m
+        if ro is not None and len(ro.actions) and rec.status == "ok":
+            # only successful demonstrations go into the steps table (failures: paths table)
             p = ro.poses
             rid = rooms.room_ids(p[:, 0], p[:, 1])
             beh = label_behaviors(rooms, p, ro.actions, rid, params.door_radius_m, params.turn_in_place_min_steps)
             row, col = plan.world_to_pixel(p[:, 0], p[:, 1])
             n = len(p)
-            n_steps = n
-            ro_len = ro.length_m
             steps["path_id"].append(np.full(n, rec.path_id, np.int32))
             steps["step"].append(np.arange(n, dtype=np.int32))
             steps["x"].append(p[:, 0])
