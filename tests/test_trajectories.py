@@ -272,3 +272,15 @@ def _empty_config(tmp_path: Path) -> Path:
     p = tmp_path / "cfg.yaml"
     p.write_text("seed: 1\n")
     return p
+
+
+def test_timeout_is_kept_with_status(cdr_dir):
+    """A planner stopped by the deterministic iteration limit reports 'timeout'; the pair stays."""
+    plan = FloorPlan.load(cdr_dir)
+    cm = ClearanceMap.from_floorplan(plan, RADIUS, 0.05)
+    params = TrajectoryParams.from_config({"max_iterations": 1, "max_attempts": 2})
+    ep = Episode((1.0, 4.5), (7.0, 4.5), 0.0, 9.0, 6.0)  # needs both doors: not one straight motion
+    rec = plan_and_roll(PathPlanner(cm, params.planner), ep, 3, params, SPACE, 0.2)
+    assert rec.status == "timeout" and "iterations" in rec.message
+    _, paths, _ = records_to_tables([rec], cm, params)
+    assert paths.to_pylist()[0]["status"] == "timeout"
