@@ -10,7 +10,6 @@ maps its rule to, and that both runs wrote byte-identical outputs.
 from __future__ import annotations
 
 import copy
-import hashlib
 import os
 import re
 import subprocess
@@ -30,6 +29,27 @@ APT_UNAVAILABLE = 3  # start_cluster.sh: apt-get missing / cannot install / not 
 # Per-run products that are not outputs: logs and benchmarks carry timings, .snakemake is
 # snakemake's own bookkeeping (and the Slurm job logs).
 NOT_OUTPUTS = {".snakemake", "logs", "benchmarks"}
+
+
+def _deep_update(base: dict, over: dict) -> dict:
+    for k, v in over.items():
+        base[k] = _deep_update(dict(base.get(k) or {}), v) if isinstance(v, dict) else v
+    return base
+
+
+def slurm_tiny_config() -> dict:
+    """TINY cut to the fewest Slurm jobs that still run every stage: two areas (one to train
+    on, one to test in), one shard of 4 paths each, one epoch, 2 evaluation episodes."""
+    cfg = copy.deepcopy(TINY)
+    areas = list(cfg["areas"])[:2]
+    return _deep_update(cfg, {
+        "areas": areas,
+        "trajectories": {"paths_per_area": 4, "n_shards": 1},
+        "learning": {"train_areas": areas[:-1], "test_areas": areas[-1:], "epochs": 1, "batch_size": 32,
+                     "num_threads": 1},
+        "models": {"cnn_gru": {"encoder_channels": [8, 16], "hidden": 32}},
+        "evaluation": {"episodes_per_area": 2, "max_steps": 60, "baselines": ["expert"]},
+    })
 
 
 def _script(action: str, timeout: int) -> subprocess.CompletedProcess:
@@ -66,13 +86,15 @@ def _popen(cmd: list[str], cwd: Path, logfile: Path) -> subprocess.Popen:
                             stdout=logfile.open("w"), stderr=subprocess.STDOUT, text=True)
 
 
-def _output_hashes(workdir: Path) -> dict[str, str]:
+def _outputs(workdir: Path, include_all: bool = False) -> dict[str, str]:
+    """sha256 of every file the workflow wrote (results/ and the synthetic scenes under
+    resources/), through indoornav.hashing: with include_all=False the files that hold
+    wall-clock times by design (*.timings.parquet) are left out."""
+    from indoornav.hashing import hash_tree
+
     out = {}
-    for p in sorted(workdir.rglob("*")):
-        rel = p.relative_to(workdir)
-        if rel.parts[0] in NOT_OUTPUTS or not p.is_file():
-            continue
-        out[str(rel)] = hashlib.sha256(p.read_bytes()).hexdigest()
+    for top in sorted(p for p in workdir.iterdir() if p.is_dir() and p.name not in NOT_OUTPUTS):
+        out.update({f"{top.name}/{rel}": h for rel, h in hash_tree(top, include_all=include_all)})
     return out
 
 
@@ -100,7 +122,7 @@ def _slurm_logs(workdir: Path) -> str:
 
 @pytest.mark.slow
 def test_tiny_workflow_through_slurm_matches_local_run(slurm_cluster, tmp_path):
-    cfg = write_config(tmp_path / "tiny.yaml", copy.deepcopy(TINY))
+    cfg = write_config(tmp_path / "tiny.yaml", slurm_tiny_config())
     local_dir, slurm_dir = tmp_path / "local", tmp_path / "slurm"
     profile = yaml.safe_load((PROFILE / "config.yaml").read_text())
     cpus = os.cpu_count() or 2
@@ -151,9 +173,9 @@ def test_tiny_workflow_through_slurm_matches_local_run(slurm_cluster, tmp_path):
             assert "gpu" in show.stdout, show.stdout
 
     # Same config + seed -> same bytes, wherever the jobs ran.
-    local_hashes, slurm_hashes = _output_hashes(local_dir), _output_hashes(slurm_dir)
-    assert any(k.startswith("results/") for k in local_hashes), sorted(local_hashes)[:20]
-    assert sorted(slurm_hashes) == sorted(local_hashes)
+    assert sorted(_outputs(slurm_dir, include_all=True)) == sorted(_outputs(local_dir, include_all=True))
+    local_hashes, slurm_hashes = _outputs(local_dir), _outputs(slurm_dir)
+    assert any(k.startswith("results/eval/") for k in local_hashes), sorted(local_hashes)[:20]
     differ = [k for k in local_hashes if local_hashes[k] != slurm_hashes[k]]
     assert not differ, f"{len(differ)} of {len(local_hashes)} outputs differ: {differ[:20]}"
 
