@@ -2,14 +2,6 @@
 # planned with OMPL on the inflated floor plan and rolled out with the discrete actions.
 
 
-def trajectory_shard_files(area):
-    d = f"results/trajectories/{area}"
-    out = []
-    for s in SHARDS:
-        out += [f"{d}/{s}.parquet", f"{d}/{s}.paths.parquet", f"{d}/{s}.dense.parquet"]
-    return out
-
-
 rule trajectories:
     """One shard: pairs drawn with derive_seed(seed, area, shard), planned, rolled out."""
     input:
@@ -61,7 +53,13 @@ rule trajectories_preview:
         "../scripts/trajectories.py"
 
 
+# Every shard's steps, paths and dense tables, and one preview per area.
 EXTRA_TARGETS.append(
-    lambda: [f for a in AREAS for f in trajectory_shard_files(a)]
+    lambda: [
+        f"results/trajectories/{a}/{s}{ext}"
+        for a in AREAS
+        for s in SHARDS
+        for ext in (".parquet", ".paths.parquet", ".dense.parquet")
+    ]
     + [f"results/trajectories/{a}/preview.png" for a in AREAS]
 )
