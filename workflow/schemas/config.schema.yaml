@@ -107,7 +107,30 @@ properties:
   trajectories:
     type: object
     default: {}
-    additionalProperties: true
+    additionalProperties: false
+    properties:
+      paths_per_area: {type: integer, minimum: 0, default: 40, description: Start/goal pairs per area, split over the shards.}
+      n_shards: {type: integer, minimum: 1, default: 2, description: Jobs (shards) per area, each seeded from (seed, area, shard).}
+      margin: {type: number, minimum: 0, default: 0.05, description: Added to robot.radius when inflating obstacles (m).}
+      min_geodesic_m: {type: number, minimum: 0, default: 2.0, description: Shortest episode (geodesic m).}
+      max_geodesic_m: {type: number, exclusiveMinimum: 0, default: 30.0, description: Longest episode (geodesic m).}
+      straight_ratio: {type: number, minimum: 1, default: 1.1, description: Pairs with geodesic/euclidean below this are mostly rejected (Habitat).}
+      replan_ratio: {type: number, minimum: 1, default: 1.3, description: Replan while planned length / geodesic is above this.}
+      max_attempts: {type: integer, minimum: 1, default: 3, description: Planner runs per pair; the shortest is kept.}
+      lookahead_m: {type: number, exclusiveMinimum: 0, default: 0.6, description: Carrot distance of the path follower.}
+      door_radius_m: {type: number, minimum: 0, default: 0.5, description: A step is cross_doorway within this of a door pixel or a room change.}
+      turn_in_place_min_steps: {type: integer, minimum: 1, default: 4, description: Consecutive turns mid-path labelled turn_in_place.}
+      dense_spacing_m: {type: number, exclusiveMinimum: 0, default: 0.05, description: Point spacing of the dense continuous path.}
+      preview_paths: {type: integer, minimum: 0, default: 6, description: Paths drawn on trajectories/<area>/preview.png.}
+      planner: {type: string, default: RRTConnect, description: Any OMPL geometric planner (RRTConnect, RRTstar, PRM, ...).}
+      time_limit_s: {type: number, exclusiveMinimum: 0, default: 60.0, description: Wall-clock safety limit per query.}
+      max_iterations: {type: integer, minimum: 1, default: 300000, description: Deterministic limit per query (binds first).}
+      range_m: {type: number, minimum: 0, default: 0.0, description: Planner step size (0 = OMPL default).}
+      postprocess: {type: boolean, default: true, description: Shortcut, clearance elastic band, clearance-keeping shortcut.}
+      preferred_clearance_m: {type: number, minimum: 0, default: 0.5, description: Clearance the path is pushed towards.}
+      clearance_weight: {type: number, minimum: 0, default: 4.0, description: Strength of that push against path length (1/m).}
+      band_spacing_m: {type: number, exclusiveMinimum: 0, default: 0.1, description: Point spacing of the elastic band.}
+      band_iterations: {type: integer, minimum: 0, default: 150, description: Elastic-band iterations.}
   datasets:
     type: object
     description: Dataset variants (renders), each its own set of targets.
