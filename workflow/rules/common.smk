@@ -49,7 +49,9 @@ NOT_MAP_AREAS = area_regex([a for a in AREAS if area_source(a)[0] != "rosmap"])
 
 def import_options(area):
     over = config["scenes"].get("per_area", {}).get(area, {})
-    return {k: over[k] for k in ("density", "wall_height", "reconstruct", "up") if k in over}
+    return {
+        k: over[k] for k in ("density", "wall_height", "reconstruct", "up") if k in over
+    }
 
 
 def synthetic_areas():
@@ -82,13 +84,21 @@ def area_mesh_obj(wildcards):
         )
     num = wildcards.area.rsplit("_", 1)[-1]
     if num == "5":
-        return [f"{mesh_root}/area_5a/3d/semantic.obj", f"{mesh_root}/area_5b/3d/semantic.obj"]
+        return [
+            f"{mesh_root}/area_5a/3d/semantic.obj",
+            f"{mesh_root}/area_5b/3d/semantic.obj",
+        ]
     return [f"{mesh_root}/area_{num}/3d/semantic.obj"]
 
 
 def floorplan_files(area):
     d = f"results/floorplans/{area}"
-    return [f"{d}/floorplan.yaml", f"{d}/floorplan.png", f"{d}/rooms.png", f"{d}/doors.png"]
+    return [
+        f"{d}/floorplan.yaml",
+        f"{d}/floorplan.png",
+        f"{d}/rooms.png",
+        f"{d}/doors.png",
+    ]
 
 
 def all_targets():

@@ -1,7 +1,4 @@
 rule floorplan:
-    """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
-    wildcard_constraints:
-        area=NOT_MAP_AREAS,
     input:
         points="results/scenes/{area}/points.parquet",
         rooms="results/scenes/{area}/rooms.csv",
@@ -16,19 +13,22 @@ rule floorplan:
             category="Floor plans",
             labels={"area": "{area}"},
         ),
-    params:
-        floorplan=config["floorplan"],
-        robot_height=config["robot"]["height"],
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/floorplans/{area}.log",
     benchmark:
         "benchmarks/floorplans/{area}.tsv"
+    """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
+    wildcard_constraints:
+        area=NOT_MAP_AREAS,
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=6000,
         runtime=15,
+    params:
+        floorplan=config["floorplan"],
+        robot_height=config["robot"]["height"],
     script:
         "../scripts/floorplan.py"
 
@@ -40,10 +40,10 @@ rule floorplan_check:
         truth=lambda wc: f"{s3dis_dir(wc.area)}/ground_truth.json",
     output:
         "results/floorplans/{area}/ground_truth_check.json",
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/floorplans/{area}.check.log",
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=2000,
@@ -53,9 +53,6 @@ rule floorplan_check:
 
 
 rule floorplan_from_map:
-    """A map-only area (ROS map_server): the map is the floor plan, exactly."""
-    wildcard_constraints:
-        area=MAP_AREAS,
     input:
         points="results/scenes/{area}/points.parquet",
     output:
@@ -64,15 +61,18 @@ rule floorplan_from_map:
         rooms="results/floorplans/{area}/rooms.png",
         doors="results/floorplans/{area}/doors.png",
         preview="results/floorplans/{area}/preview.png",
-    params:
-        preview_scale=config["floorplan"]["preview_scale"],
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/floorplans/{area}.log",
+    """A map-only area (ROS map_server): the map is the floor plan, exactly."""
+    wildcard_constraints:
+        area=MAP_AREAS,
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=2000,
         runtime=5,
+    params:
+        preview_scale=config["floorplan"]["preview_scale"],
     script:
         "../scripts/import_scene.py"

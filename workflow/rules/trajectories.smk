@@ -19,6 +19,8 @@ rule trajectories:
         "logs/trajectories/{area}/{shard}.log",
     benchmark:
         "benchmarks/trajectories/{area}/{shard}.tsv"
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=3000,
@@ -43,6 +45,8 @@ rule trajectories_preview:
         "results/trajectories/{area}/preview.png",
     log:
         "logs/trajectories/{area}/preview.log",
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=1000,
