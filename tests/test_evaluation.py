@@ -157,3 +157,26 @@ def test_expert_succeeds_on_synthetic_area():
     assert np.mean([r["success"] for r in ro.records]) >= 0.95
     assert np.mean([r["spl"] for r in ro.records]) >= 0.85
     assert sum(r["collisions"] for r in ro.records) == 0
+
+
+class _AlwaysForward:
+    """A stand-in network: prefers FORWARD, then TURN_LEFT (logits), never STOP."""
+
+    modalities = ()
+
+    def logits_batch(self, goal, prev_action, depth=None, rgb=None):
+        return np.tile(np.array([-9.0, 2.0, 1.0, 0.0], np.float32), (len(prev_action), 1))
+
+
+def test_collision_aware_decoding_turns_away_from_a_blocked_heading():
+    from indoornav.evaluation import NetworkPolicy
+
+    plan = corridor_plan()
+    world = World(plan, 0.18, ActionSpace(), 0.2)
+    # facing the side wall (+y) from the corridor centre line: forward is blocked after one step
+    ep = Episode(0, 5.025, 0.825, math.pi / 2, 9.0, 0.825, world.geodesic(5.025, 0.825, 9.0, 0.825))
+    plain = simulate(world, [ep], NetworkPolicy(_AlwaysForward(), "plain", avoid_collisions=False), 0, max_steps=40).records[0]
+    aware = simulate(world, [ep], NetworkPolicy(_AlwaysForward(), "aware"), 0, max_steps=40).records[0]
+    assert plain["collisions"] == 39 and plain["path_length"] == pytest.approx(0.25)
+    # aware: blocked once per heading it tries (90..150 deg), then turns on until forward is free
+    assert aware["collisions"] <= 15 and aware["path_length"] >= 1.0

@@ -58,6 +58,8 @@ EVAL_DEFAULTS: dict[str, Any] = {
     "baselines": ["expert", "random", "forward_only", "goal_follower"],
     "nthreads": 0,
     "figure_scale": 2,
+    "collision_aware": True,  # networks mask FORWARD at headings where it was just blocked (NetworkPolicy)
+    "compare_plain": False,  # also evaluate every network without that decoding ("<name>_plain")
 }
 
 
@@ -519,14 +521,28 @@ class GoalFollowerPolicy(Policy):
 
 
 class NetworkPolicy(Policy):
-    """A trained :class:`indoornav.learning.LearnedPolicy` in the loop."""
+    """A trained :class:`indoornav.learning.LearnedPolicy` in the loop (greedy over its logits).
+
+    ``avoid_collisions`` (collision-aware decoding): the agent sees its point goal (GPS+compass)
+    every step, so a MOVE_FORWARD that left (rho, phi) unchanged was blocked. At that position the
+    blocked headings are remembered; while facing one, FORWARD is masked and the agent keeps
+    turning (the direction of its last turn, else its preferred one). Uses only the agent's own
+    observations and actions; ``False`` gives the plain argmax policy.
+    """
 
     needs_obs = True
 
-    def __init__(self, learned, name: str = "model"):
+    def __init__(self, learned, name: str = "model", avoid_collisions: bool = True):
         self.learned = learned
         self.name = name
         self.modalities = tuple(learned.modalities)
+        self.avoid_collisions = bool(avoid_collisions)
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        n = len(self.episodes)
+        self._last = [None] * n  # (rho, phi, action)
+        self._blocked: list[list[float]] = [[] for _ in range(n)]
 
     def act(self, idx, poses, prev_action, obs):
         from .learning import point_goal
@@ -534,7 +550,26 @@ class NetworkPolicy(Policy):
         gx = np.array([self.episodes[i].goal_x for i in idx])
         gy = np.array([self.episodes[i].goal_y for i in idx])
         rho, phi = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], gx, gy)
-        return self.learned.act_batch(np.stack([rho, phi], 1), prev_action, obs.get("depth"), obs.get("rgb"))
+        obs = obs or {}
+        logits = self.learned.logits_batch(np.stack([rho, phi], 1), prev_action, obs.get("depth"), obs.get("rgb"))
+        act = logits.argmax(1).astype(np.int64)
+        if not self.avoid_collisions:
+            return act
+        half = 0.5 * self.world.space.turn_angle + 1e-6
+        for k, i in enumerate(idx):
+            last = self._last[i]
+            if last is not None:
+                if abs(rho[k] - last[0]) > 1e-9:
+                    self._blocked[i] = []  # moved: a new position
+                elif last[2] == MOVE_FORWARD:
+                    self._blocked[i].append(last[1])  # blocked forward at this heading
+            if act[k] == MOVE_FORWARD and any(abs(float(wrap_angle(phi[k] - b))) < half for b in self._blocked[i]):
+                if last is not None and last[2] in (TURN_LEFT, TURN_RIGHT):
+                    act[k] = last[2]
+                else:
+                    act[k] = TURN_LEFT if logits[k, TURN_LEFT] >= logits[k, TURN_RIGHT] else TURN_RIGHT
+            self._last[i] = (float(rho[k]), float(phi[k]), int(act[k]))
+        return act
 
 
 class ScriptedPolicy(Policy):
@@ -902,7 +937,10 @@ def evaluate_stage(
         else:
             renderer = make_renderer(files["mesh"], files["labels"], world.plan, dcfg, robot, int(ecfg["nthreads"]))
         pols: list[Policy] = [BASELINES[b]() for b in ecfg["baselines"]]
-        pols += [NetworkPolicy(lp, name) for name, lp in learned.items()]
+        ca = bool(ecfg["collision_aware"])
+        pols += [NetworkPolicy(lp, name, avoid_collisions=ca) for name, lp in learned.items()]
+        if ecfg["compare_plain"] and ca:
+            pols += [NetworkPolicy(lp, f"{name}_plain", avoid_collisions=False) for name, lp in learned.items()]
         df, rollouts = evaluate_area(
             world, pols, seed, renderer, ecfg["episodes_per_area"], ecfg["max_steps"],
             ecfg["min_geodesic_m"], ecfg["max_geodesic_m"], ecfg["straight_ratio"],
@@ -1052,6 +1090,7 @@ def dagger_stage(
 
     seed = int(config.get("seed", 0))
     lcfg = learning_config(config.get("learning"))
+    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
     dag = lcfg["dagger"]
     bc = load_checkpoint(bc_checkpoint)
     mcfg = model_config(bc["model_config"])
@@ -1087,7 +1126,8 @@ def dagger_stage(
             w = worlds[area]
             eps = w.sample_episodes(per_area, derive_seed(seed, "dagger", area, rnd), float(dag.get("min_geodesic_m", 1.0)),
                                     float((config.get("trajectories") or {}).get("max_geodesic_m", 30.0)))
-            ro = simulate(w, eps, NetworkPolicy(policy, "dagger"), derive_seed(seed, "dagger", area, rnd, "mix"),
+            net = NetworkPolicy(policy, "dagger", avoid_collisions=bool(ecfg["collision_aware"]))
+            ro = simulate(w, eps, net, derive_seed(seed, "dagger", area, rnd, "mix"),
                           renderers[area], int(dag["max_steps"]), label_expert=True, beta=beta,
                           record_modalities=tuple(mcfg["modalities"]))
             new_parts.append(samples_to_frames(ro.samples, area, f"dagger{rnd}"))

@@ -707,6 +707,10 @@ class LearnedPolicy:
         return np.concatenate(out) if out else np.zeros((0, N_ACTIONS), np.float32)
 
     def act_batch(self, goal_rho_phi, prev_action, depth_mm=None, rgb=None) -> np.ndarray:
+        return self.logits_batch(goal_rho_phi, prev_action, depth_mm, rgb).argmax(1).astype(np.int64)
+
+    def logits_batch(self, goal_rho_phi, prev_action, depth_mm=None, rgb=None) -> np.ndarray:
+        """Action logits for (rho, phi) goals, previous actions and encoded images (uint16 mm / uint8)."""
         n = len(prev_action)
         fa = FrameArrays(
             goal=np.asarray(goal_rho_phi, np.float64).reshape(n, 2),
@@ -718,7 +722,7 @@ class LearnedPolicy:
             depth=depth_mm,
             rgb=rgb,
         )
-        return self.logits(fa).argmax(1).astype(np.int64)
+        return self.logits(fa)
 
 
 # ----------------------------------------------------------------------------------------
