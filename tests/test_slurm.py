@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -139,16 +140,25 @@ def test_tiny_workflow_through_slurm_matches_local_run(slurm_cluster, tmp_path):
         # than the single node has (the local run caps them the same way with --cores)
         "--retries", "0", "--max-threads", str(min(cpus, 2)), "--jobs", "4"),
         slurm_dir, tmp_path / "slurm.log")
+    ended: dict[str, float] = {}
     try:
-        slurm_rc = slurm.wait(timeout=600)
-        t_slurm = time.monotonic() - t0
-        local_rc = local.wait(timeout=600)
-        t_local_end = time.monotonic() - t0
+        while len(ended) < 2 and time.monotonic() - t0 < 600:
+            for name, p in (("slurm", slurm), ("local", local)):
+                if name not in ended and p.poll() is not None:
+                    ended[name] = time.monotonic() - t0
+            time.sleep(0.5)
     finally:
         for p in (slurm, local):
-            if p.poll() is None:
-                p.kill()
-    print(f"slurm run: {t_slurm:.1f}s; local run finished at {t_local_end:.1f}s (run side by side)")
+            if p.poll() is None:  # timed out (or the test was interrupted)
+                p.send_signal(signal.SIGINT)  # snakemake cancels its Slurm jobs on SIGINT
+                try:
+                    p.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    print(f"side by side: local run {ended.get('local', float('nan')):.1f}s, "
+          f"slurm run {ended.get('slurm', float('nan')):.1f}s")
+    slurm_rc, local_rc = slurm.returncode, local.returncode
     local_log = (tmp_path / "local.log").read_text()
     slurm_log = (tmp_path / "slurm.log").read_text()
     assert local_rc == 0, f"local run failed:\n{local_log[-6000:]}"

@@ -118,7 +118,7 @@ write_config() {
   cat >"$tmp" <<EOF
 $MARKER
 # A one-node test cluster on $HOST; every daemon on 127.0.0.1. Remove this file (and
-# gres.conf) to get rid of it; $0 stop stops the daemons.
+# gres.conf) to get rid of it; tests/slurm/start_cluster.sh stop stops the daemons.
 ClusterName=$CLUSTER
 SlurmctldHost=$HOST(127.0.0.1)
 SlurmUser=root
@@ -189,12 +189,18 @@ EOF
 }
 
 # ---------------------------------------------------------------------------------------
-pid_alive() { [ -s "$1" ] && kill -0 "$(cat "$1")" 2>/dev/null; }
+# pid_alive PIDFILE NAME: the pid in the file is alive and is NAME (not a recycled pid).
+pid_alive() {
+  local pid
+  [ -s "$1" ] || return 1
+  pid="$(cat "$1")"
+  kill -0 "$pid" 2>/dev/null && [ "$(cat "/proc/$pid/comm" 2>/dev/null)" = "$2" ]
+}
 
 node_state() { sinfo -h -N -n "$HOST" -o '%t' 2>/dev/null | head -1; }
 
 cluster_ok() {
-  pid_alive "$DIR/run/slurmctld.pid" && pid_alive "$DIR/run/slurmd.pid" || return 1
+  pid_alive "$DIR/run/slurmctld.pid" slurmctld && pid_alive "$DIR/run/slurmd.pid" slurmd || return 1
   scontrol ping 2>/dev/null | grep -q 'is UP' || return 1
   case "$(node_state)" in idle|mix|mixed|alloc|allocated|comp|completing) return 0 ;; esac
   return 1
@@ -204,7 +210,7 @@ stop_daemons() {
   local name pidf pid i
   for name in slurmd slurmctld; do
     pidf="$DIR/run/$name.pid"
-    if pid_alive "$pidf"; then
+    if pid_alive "$pidf" "$name"; then
       pid="$(cat "$pidf")"
       log "stopping $name (pid $pid)"
       kill "$pid" 2>/dev/null || true
@@ -219,7 +225,8 @@ stop_munge() {
   # Only a munged that this script started (another one may serve a real cluster).
   local pid
   [ -e "$DIR/run/munged.started-here" ] || return 0
-  if [ -s /run/munge/munged.pid ] && pid="$(cat /run/munge/munged.pid)" && kill -0 "$pid" 2>/dev/null; then
+  if pid_alive /run/munge/munged.pid munged; then
+    pid="$(cat /run/munge/munged.pid)"
     log "stopping munged (pid $pid)"
     kill "$pid" 2>/dev/null || true
   fi
@@ -228,11 +235,11 @@ stop_munge() {
 
 start_daemons() {
   mkdir -p "$DIR/state" "$DIR/spool" "$DIR/log" "$DIR/run"
-  if [ "$CHANGED" -eq 1 ] && { pid_alive "$DIR/run/slurmctld.pid" || pid_alive "$DIR/run/slurmd.pid"; }; then
+  if [ "$CHANGED" -eq 1 ] && { pid_alive "$DIR/run/slurmctld.pid" slurmctld || pid_alive "$DIR/run/slurmd.pid" slurmd; }; then
     log "configuration changed: restarting the daemons"
     stop_daemons
   fi
-  if ! pid_alive "$DIR/run/slurmctld.pid"; then
+  if ! pid_alive "$DIR/run/slurmctld.pid" slurmctld; then
     log "starting slurmctld"
     # -c: a clean start (no jobs or node states left over from an earlier cluster).
     slurmctld -c -f "$CONF" || { tail -30 "$DIR/log/slurmctld.log" >&2 || true; die "slurmctld failed to start (log: $DIR/log/slurmctld.log)"; }
@@ -240,7 +247,7 @@ start_daemons() {
   local i
   for i in $(seq 1 100); do scontrol ping 2>/dev/null | grep -q 'is UP' && break; sleep 0.2; done
   scontrol ping 2>/dev/null | grep -q 'is UP' || { tail -30 "$DIR/log/slurmctld.log" >&2 || true; die "slurmctld does not answer (log: $DIR/log/slurmctld.log)"; }
-  if ! pid_alive "$DIR/run/slurmd.pid"; then
+  if ! pid_alive "$DIR/run/slurmd.pid" slurmd; then
     log "starting slurmd"
     slurmd -f "$CONF" -N "$HOST" || { tail -30 "$DIR/log/slurmd.log" >&2 || true; die "slurmd failed to start (log: $DIR/log/slurmd.log)"; }
   fi
