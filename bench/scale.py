@@ -56,8 +56,9 @@ def main() -> None:
     if d.exists():
         shutil.rmtree(d)
     d.mkdir(parents=True)
-    # A 95-100 m x 38-40 m floor carries about 8.3k m^2 of sampled surface at density 1.
-    density = a.points / 8300.0
+    # Sampled surface is about 5x the floor area (floor, ceiling, both faces of the walls,
+    # furniture): a 95-100 m x 38-39.5 m floor carries about 18.7k m^2 of surface.
+    density = a.points / 18700.0
     code = STEP.format(src=SRC)
     results = {}
     for step in ("generate", "ingest", "floorplan"):
