@@ -18,6 +18,15 @@ include: "workflow/rules/learning.smk"
 include: "workflow/rules/evaluation.smk"
 
 
+# Jobs of seconds run on the submitting host, not as cluster jobs.
+localrules:
+    all,
+    floorplan_check,
+    trajectories_preview,
+    render_strip,
+    render_summary,
+
+
 rule all:
     default_target: True
     input:
