@@ -205,7 +205,7 @@ def read_room(
     if not bufs:
         raise IngestError(f"{room_dir}/Annotations: no points in any annotation file")
     blob = b"".join(bufs)
-    read = pcsv.ReadOptions(column_names=list(POINT_COLUMNS), use_threads=True, block_size=1 << 24)
+    read = pcsv.ReadOptions(column_names=list(POINT_COLUMNS), use_threads=True, block_size=1 << 20)
     parse = pcsv.ParseOptions(delimiter=" ", quote_char=False, double_quote=False, escape_char=False,
                               ignore_empty_lines=False)
     types = {c: pa.float32() for c in POINT_COLUMNS[:3]}
@@ -224,9 +224,11 @@ def read_room(
         # A line pyarrow read differently from our newline count (should not happen).
         raise IngestError(f"{room_dir}: read {t.num_rows} points but counted {sum(counts)} lines")
     # Coordinates must be finite: one vectorised check, the file and line found only on failure.
-    xyz = np.stack([t.column(c).to_numpy() for c in ("x", "y", "z")], axis=1)
-    bad = ~np.isfinite(xyz).all(axis=1)
-    if bad.any():
+    import pyarrow.compute as pc
+
+    if not all(pc.all(pc.is_finite(t.column(c))).as_py() for c in ("x", "y", "z")):
+        xyz = np.stack([t.column(c).to_numpy() for c in ("x", "y", "z")], axis=1)
+        bad = ~np.isfinite(xyz).all(axis=1)
         first = int(np.argmax(bad))
         ends = np.cumsum(counts)
         k = int(np.searchsorted(ends, first, side="right"))
