@@ -226,8 +226,9 @@ def read_room(
     # Coordinates must be finite: one vectorised check, the file and line found only on failure.
     import pyarrow.compute as pc
 
-    if not all(pc.all(pc.is_finite(t.column(c))).as_py() for c in ("x", "y", "z")):
-        xyz = np.stack([t.column(c).to_numpy() for c in ("x", "y", "z")], axis=1)
+    # ('nan' is read as null by pyarrow, so nulls count as not finite too.)
+    if not all(t.column(c).null_count == 0 and pc.all(pc.is_finite(t.column(c))).as_py() for c in ("x", "y", "z")):
+        xyz = np.stack([t.column(c).to_numpy(zero_copy_only=False) for c in ("x", "y", "z")], axis=1)
         bad = ~np.isfinite(xyz).all(axis=1)
         first = int(np.argmax(bad))
         ends = np.cumsum(counts)
