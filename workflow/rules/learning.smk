@@ -57,7 +57,7 @@ rule train:
         "logs/train/{dataset}/{model}.log",
     benchmark:
         "benchmarks/train/{dataset}/{model}.tsv"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=6000,
         runtime=120,

@@ -16,7 +16,7 @@ areas = {
     for a in snakemake.params.areas
 }
 cfg = dict(snakemake.params.config)
-cfg["learning"] = dict(cfg.get("learning") or {}, num_threads=(cfg.get("learning") or {}).get("num_threads") or snakemake.threads)
+cfg["learning"] = dict(cfg.get("learning") or {}, num_threads=(cfg.get("learning") or {}).get("num_threads") or 1)
 summary = evaluate_stage(checkpoints, areas, Path(snakemake.output.summary).parent, cfg, snakemake.wildcards.dataset)
 for pol, s in summary["all"].items():
     log.info("%s: success %.3f SPL %.3f SoftSPL %.3f", pol, s["success"], s["spl"], s["soft_spl"])
