@@ -120,3 +120,62 @@ def extra_targets():
 
 
 EXTRA_TARGETS = []
+
+
+def learning_cfg():
+    return config.get("learning", {}) or {}
+
+
+def train_areas():
+    return list(learning_cfg().get("train_areas", ["Area_1", "Area_2"]))
+
+
+def dagger_enabled():
+    return bool((learning_cfg().get("dagger") or {}).get("enabled", False))
+
+
+def train_frames(wildcards):
+    return [
+        f"results/renders/{wildcards.dataset}/{a}/{s}/frames.parquet"
+        for a in train_areas()
+        for s in SHARDS
+    ]
+
+
+def area_map_files(areas):
+    out = []
+    for a in areas:
+        out += [
+            f"results/floorplans/{a}/floorplan.yaml",
+            f"results/floorplans/{a}/floorplan.png",
+            f"results/floorplans/{a}/rooms.png",
+            f"results/floorplans/{a}/doors.png",
+            f"results/scenes/{a}/mesh.ply",
+            f"results/scenes/{a}/mesh_labels.parquet",
+        ]
+    return out
+
+
+def uses_gpu():
+    return 1 if str(learning_cfg().get("device", "auto")).startswith("cuda") else 0
+
+
+def test_areas():
+    return list(learning_cfg().get("test_areas", ["Area_3"]))
+
+
+def eval_checkpoints(wildcards):
+    d = f"results/models/{wildcards.dataset}"
+    out = {"bc": f"{d}/{wildcards.model}/checkpoint.pt"}
+    if dagger_enabled():
+        out["dagger"] = f"{d}/{wildcards.model}_dagger/checkpoint.pt"
+    return out
+
+
+def eval_outputs(dataset, model):
+    d = f"results/eval/{dataset}/{model}"
+    return (
+        [f"{d}/summary.json"]
+        + [f"{d}/{a}.parquet" for a in test_areas()]
+        + [f"{d}/{a}.png" for a in test_areas()]
+    )

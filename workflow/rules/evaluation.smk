@@ -3,27 +3,6 @@
 # same seeded episodes per area.
 
 
-def test_areas():
-    return list(learning_cfg().get("test_areas", ["Area_3"]))
-
-
-def eval_checkpoints(wildcards):
-    d = f"results/models/{wildcards.dataset}"
-    out = {"bc": f"{d}/{wildcards.model}/checkpoint.pt"}
-    if dagger_enabled():
-        out["dagger"] = f"{d}/{wildcards.model}_dagger/checkpoint.pt"
-    return out
-
-
-def eval_outputs(dataset, model):
-    d = f"results/eval/{dataset}/{model}"
-    return (
-        [f"{d}/summary.json"]
-        + [f"{d}/{a}.parquet" for a in test_areas()]
-        + [f"{d}/{a}.png" for a in test_areas()]
-    )
-
-
 rule evaluate:
     """Every policy on the same episodes of each test area; PointNav metrics, summary, figure."""
     input:
@@ -43,6 +22,8 @@ rule evaluate:
         "logs/evaluate/{dataset}/{model}.log",
     benchmark:
         "benchmarks/evaluate/{dataset}/{model}.tsv"
+    conda:
+        "../envs/indoornav.yaml"
     threads: 2
     resources:
         mem_mb=4000,

@@ -1,4 +1,5 @@
 rule floorplan:
+    """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
     input:
         points="results/scenes/{area}/points.parquet",
         rooms="results/scenes/{area}/rooms.csv",
@@ -17,7 +18,6 @@ rule floorplan:
         "logs/floorplans/{area}.log",
     benchmark:
         "benchmarks/floorplans/{area}.tsv"
-    """Floor plan of an area: busy where obstacle points lie in the robot's height band, free on the floor."""
     wildcard_constraints:
         area=NOT_MAP_AREAS,
     conda:
@@ -53,6 +53,7 @@ rule floorplan_check:
 
 
 rule floorplan_from_map:
+    """A map-only area (ROS map_server): the map is the floor plan, exactly."""
     input:
         points="results/scenes/{area}/points.parquet",
     output:
@@ -63,7 +64,6 @@ rule floorplan_from_map:
         preview="results/floorplans/{area}/preview.png",
     log:
         "logs/floorplans/{area}.log",
-    """A map-only area (ROS map_server): the map is the floor plan, exactly."""
     wildcard_constraints:
         area=MAP_AREAS,
     conda:

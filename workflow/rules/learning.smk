@@ -3,44 +3,6 @@
 # (learning.test_areas) never reach these rules.
 
 
-def learning_cfg():
-    return config.get("learning", {}) or {}
-
-
-def train_areas():
-    return list(learning_cfg().get("train_areas", ["Area_1", "Area_2"]))
-
-
-def dagger_enabled():
-    return bool((learning_cfg().get("dagger") or {}).get("enabled", False))
-
-
-def train_frames(wildcards):
-    return [
-        f"results/renders/{wildcards.dataset}/{a}/{s}/frames.parquet"
-        for a in train_areas()
-        for s in SHARDS
-    ]
-
-
-def area_map_files(areas):
-    out = []
-    for a in areas:
-        out += [
-            f"results/floorplans/{a}/floorplan.yaml",
-            f"results/floorplans/{a}/floorplan.png",
-            f"results/floorplans/{a}/rooms.png",
-            f"results/floorplans/{a}/doors.png",
-            f"results/scenes/{a}/mesh.ply",
-            f"results/scenes/{a}/mesh_labels.parquet",
-        ]
-    return out
-
-
-def uses_gpu():
-    return 1 if str(learning_cfg().get("device", "auto")).startswith("cuda") else 0
-
-
 rule train:
     """Behaviour cloning (class-balanced, seeded, resumable from last.pt in the model dir)."""
     input:
@@ -57,6 +19,8 @@ rule train:
         "logs/train/{dataset}/{model}.log",
     benchmark:
         "benchmarks/train/{dataset}/{model}.tsv"
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=6000,
@@ -88,6 +52,8 @@ rule dagger:
         "logs/train/{dataset}/{model}_dagger.log",
     benchmark:
         "benchmarks/train/{dataset}/{model}_dagger.tsv"
+    conda:
+        "../envs/indoornav.yaml"
     threads: 2
     resources:
         mem_mb=6000,

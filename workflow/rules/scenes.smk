@@ -23,6 +23,7 @@ rule synthesize:
 
 
 rule ingest_points:
+    """Read an S3DIS area (text points) into points.parquet and rooms.csv, streaming room by room."""
     input:
         ingest_points_input,
     output:
@@ -32,7 +33,6 @@ rule ingest_points:
         "logs/scenes/{area}.ingest_points.log",
     benchmark:
         "benchmarks/scenes/{area}.ingest_points.tsv"
-    """Read an S3DIS area (text points) into points.parquet and rooms.csv, streaming room by room."""
     wildcard_constraints:
         area=POINT_AREAS,
     conda:
@@ -49,6 +49,7 @@ rule ingest_points:
 
 
 rule ingest_mesh:
+    """Parse the area's 2D-3D-S semantic.obj once (y-up to z-up) into mesh.ply + mesh_labels.parquet."""
     input:
         obj=area_mesh_obj,
         rooms="results/scenes/{area}/rooms.csv",
@@ -59,7 +60,6 @@ rule ingest_mesh:
         "logs/scenes/{area}.ingest_mesh.log",
     benchmark:
         "benchmarks/scenes/{area}.ingest_mesh.tsv"
-    """Parse the area's 2D-3D-S semantic.obj once (y-up to z-up) into mesh.ply + mesh_labels.parquet."""
     wildcard_constraints:
         area=POINT_AREAS,
     conda:
@@ -73,6 +73,7 @@ rule ingest_mesh:
 
 
 rule import_scene:
+    """Areas from a 2D-3D-S mesh alone, a ROS map or an unlabelled scan: points, rooms and a mesh."""
     input:
         lambda wc: area_source(wc.area)[1],
     output:
@@ -82,7 +83,6 @@ rule import_scene:
         "logs/scenes/{area}.import.log",
     benchmark:
         "benchmarks/scenes/{area}.import.tsv"
-    """Areas from a 2D-3D-S mesh alone, a ROS map or an unlabelled scan: points, rooms and a mesh."""
     wildcard_constraints:
         area=IMPORTED_AREAS,
     conda:
@@ -100,6 +100,7 @@ rule import_scene:
 
 
 rule import_mesh:
+    """The mesh of an imported area for renders (the source's mesh, an extruded map, or a reconstruction)."""
     input:
         points="results/scenes/{area}/points.parquet",
     output:
@@ -107,7 +108,6 @@ rule import_mesh:
         labels="results/scenes/{area}/mesh_labels.parquet",
     log:
         "logs/scenes/{area}.import_mesh.log",
-    """The mesh of an imported area for renders (the source's mesh, an extruded map, or a reconstruction)."""
     wildcard_constraints:
         area=IMPORTED_AREAS,
     conda:
