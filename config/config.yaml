@@ -43,3 +43,26 @@ datasets:
     modalities: [rgb, depth, semantic]
     keyframes: {mode: distance_angle, distance_m: 0.5, angle_deg: 30}
 default_datasets: [rgbd64]
+
+trajectories:
+  paths_per_area: 40
+  n_shards: 2
+  planner: RRTConnect
+
+# Policies: a CNN over depth + point goal + previous action (see config/README.md).
+models:
+  cnn_gru:
+    modalities: [depth]
+    encoder_channels: [32, 64, 64]
+    hidden: 128
+default_models: [cnn_gru]
+
+learning:
+  train_areas: [Area_1, Area_2]
+  test_areas: [Area_3] # never seen in training
+  epochs: 12
+  dagger: {enabled: true, rounds: 2, episodes_per_round: 20, epochs: 3}
+
+evaluation:
+  episodes_per_area: 30
+  max_steps: 500

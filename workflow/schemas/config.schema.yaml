@@ -165,10 +165,19 @@ properties:
     description: Dataset variants built by the default target (others only when asked for).
   models:
     type: object
+    description: Model variants, each trained and evaluated on its own.
     default:
       cnn_gru: {}
     additionalProperties:
       type: object
+      additionalProperties: false
+      properties:
+        modalities: {type: array, items: {type: string, enum: [depth, rgb]}, minItems: 1, default: [depth], description: Image inputs.}
+        encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: One stride-2 convolution per entry.}
+        hidden: {type: integer, minimum: 1, default: 128, description: Width of the image embedding and the policy MLP.}
+        aux_weight: {type: number, minimum: 0, default: 0.2, description: Weight of the behaviour-prediction loss.}
+        max_depth: {type: number, exclusiveMinimum: 0, default: 10.0, description: Depth clip (m); no hit counts as max_depth.}
+        goal_scale: {type: number, exclusiveMinimum: 0, default: 5.0, description: Divisor of the goal distance input.}
   default_models:
     type: array
     items: {type: string}
@@ -177,8 +186,44 @@ properties:
   learning:
     type: object
     default: {}
-    additionalProperties: true
+    additionalProperties: false
+    properties:
+      train_areas: {type: array, items: {type: string}, default: [Area_1, Area_2], description: Areas whose renders train the policies.}
+      test_areas: {type: array, items: {type: string}, default: [Area_3], description: Unseen areas of the closed-loop evaluation.}
+      val_fraction: {type: number, minimum: 0, exclusiveMaximum: 1, default: 0.15, description: Training paths held out for validation (by path).}
+      epochs: {type: integer, minimum: 1, default: 12}
+      batch_size: {type: integer, minimum: 1, default: 128}
+      lr: {type: number, exclusiveMinimum: 0, default: 0.001}
+      weight_decay: {type: number, minimum: 0, default: 0.00001}
+      device: {type: string, pattern: "^(auto|cpu|cuda(:[0-9]+)?)$", default: auto, description: auto uses CUDA when available.}
+      num_threads: {type: integer, minimum: 0, default: 0, description: Torch threads (0 - the scripts use 1, fastest here).}
+      dagger:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          enabled: {type: boolean, default: false, description: Also train a DAgger policy from the BC one.}
+          rounds: {type: integer, minimum: 1, default: 2}
+          episodes_per_round: {type: integer, minimum: 1, default: 40}
+          beta: {type: number, minimum: 0, maximum: 1, default: 0.5, description: In round r the expert acts with probability beta^(r+1).}
+          epochs: {type: integer, minimum: 1, default: 4, description: Fine-tune epochs per round.}
+          max_steps: {type: integer, minimum: 1, default: 300}
+          min_geodesic_m: {type: number, minimum: 0, default: 1.0}
   evaluation:
     type: object
     default: {}
-    additionalProperties: true
+    additionalProperties: false
+    properties:
+      episodes_per_area: {type: integer, minimum: 1, default: 30}
+      max_steps: {type: integer, minimum: 1, default: 500}
+      min_geodesic_m: {type: [number, "null"], default: null, description: null - trajectories.min_geodesic_m.}
+      max_geodesic_m: {type: [number, "null"], default: null, description: null - trajectories.max_geodesic_m.}
+      straight_ratio: {type: [number, "null"], default: null, description: null - trajectories.straight_ratio.}
+      baselines:
+        type: array
+        items: {type: string, enum: [expert, random, forward_only, goal_follower]}
+        default: [expert, random, forward_only, goal_follower]
+      nthreads: {type: integer, minimum: 0, default: 0, description: Embree threads of the online renderer (0 - all).}
+      figure_scale: {type: integer, minimum: 1, default: 2}
+      collision_aware: {type: boolean, default: true, description: A learned policy does not repeat a forward move that just collided.}
+      compare_plain: {type: boolean, default: false, description: Also evaluate each network without collision-aware decoding.}
