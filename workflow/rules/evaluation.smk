@@ -14,6 +14,7 @@ rule evaluate:
             "results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()
         ),
         figures=report(
+            caption="../report/episodes.rst",
             expand("results/eval/{{dataset}}/{{model}}/{area}.png", area=test_areas()),
             category="Evaluation",
             labels={"dataset": "{dataset}", "model": "{model}"},
@@ -43,5 +44,37 @@ EXTRA_TARGETS.append(
         for ds in config.get("default_datasets", DATASETS)
         for m in config.get("default_models", MODELS)
         for f in eval_outputs(ds, m)
+    ]
+)
+
+
+rule eval_table:
+    """The evaluation summary as a table (one row per policy and test area) for the report."""
+    input:
+        "results/eval/{dataset}/{model}/summary.json",
+    output:
+        report(
+            "results/eval/{dataset}/{model}/summary.csv",
+            caption="../report/table.rst",
+            category="Evaluation",
+            labels={"dataset": "{dataset}", "model": "{model}", "table": "metrics"},
+        ),
+    conda:
+        "../envs/indoornav.yaml"
+    log:
+        "logs/evaluate/{dataset}/{model}.table.log",
+    threads: 1
+    resources:
+        mem_mb=500,
+        runtime=5,
+    script:
+        "../scripts/eval_table.py"
+
+
+EXTRA_TARGETS.append(
+    lambda: [
+        f"results/eval/{ds}/{m}/summary.csv"
+        for ds in config.get("default_datasets", DATASETS)
+        for m in config.get("default_models", MODELS)
     ]
 )

@@ -11,6 +11,7 @@ rule train:
         checkpoint="results/models/{dataset}/{model}/checkpoint.pt",
         metrics="results/models/{dataset}/{model}/metrics.csv",
         curve=report(
+            caption="../report/curve.rst",
             "results/models/{dataset}/{model}/curve.png",
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "bc"},
@@ -44,6 +45,7 @@ rule dagger:
         checkpoint="results/models/{dataset}/{model}_dagger/checkpoint.pt",
         metrics="results/models/{dataset}/{model}_dagger/metrics.csv",
         curve=report(
+            caption="../report/curve.rst",
             "results/models/{dataset}/{model}_dagger/curve.png",
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "dagger"},

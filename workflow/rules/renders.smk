@@ -57,6 +57,7 @@ rule render_strip:
         frames=lambda wc: f"results/renders/{wc.dataset}/{wc.area}/{SHARDS[0]}/frames.parquet",
     output:
         path=report(
+            caption="../report/strip.rst",
             "results/renders/{dataset}/{area}/strip.png",
             category="Renders",
             labels={
@@ -66,6 +67,7 @@ rule render_strip:
             },
         ),
         turn=report(
+            caption="../report/strip.rst",
             "results/renders/{dataset}/{area}/strip_turn.png",
             category="Renders",
             labels={

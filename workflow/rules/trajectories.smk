@@ -42,7 +42,12 @@ rule trajectories_preview:
             f"results/trajectories/{wc.area}/{s}.dense.parquet" for s in SHARDS
         ],
     output:
-        "results/trajectories/{area}/preview.png",
+        report(
+            "results/trajectories/{area}/preview.png",
+            caption="../report/trajectories.rst",
+            category="Trajectories",
+            labels={"area": "{area}"},
+        ),
     log:
         "logs/trajectories/{area}/preview.log",
     conda:
