@@ -14,8 +14,8 @@ rule evaluate:
             "results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()
         ),
         figures=report(
-            caption="../report/episodes.rst",
             expand("results/eval/{{dataset}}/{{model}}/{area}.png", area=test_areas()),
+            caption="../report/episodes.rst",
             category="Evaluation",
             labels={"dataset": "{dataset}", "model": "{model}"},
         ),
@@ -59,10 +59,10 @@ rule eval_table:
             category="Evaluation",
             labels={"dataset": "{dataset}", "model": "{model}", "table": "metrics"},
         ),
-    conda:
-        "../envs/indoornav.yaml"
     log:
         "logs/evaluate/{dataset}/{model}.table.log",
+    conda:
+        "../envs/indoornav.yaml"
     threads: 1
     resources:
         mem_mb=500,

@@ -11,8 +11,8 @@ rule train:
         checkpoint="results/models/{dataset}/{model}/checkpoint.pt",
         metrics="results/models/{dataset}/{model}/metrics.csv",
         curve=report(
-            caption="../report/curve.rst",
             "results/models/{dataset}/{model}/curve.png",
+            caption="../report/curve.rst",
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "bc"},
         ),
@@ -45,8 +45,8 @@ rule dagger:
         checkpoint="results/models/{dataset}/{model}_dagger/checkpoint.pt",
         metrics="results/models/{dataset}/{model}_dagger/metrics.csv",
         curve=report(
-            caption="../report/curve.rst",
             "results/models/{dataset}/{model}_dagger/curve.png",
+            caption="../report/curve.rst",
             category="Training",
             labels={"dataset": "{dataset}", "model": "{model}", "variant": "dagger"},
         ),

@@ -57,8 +57,8 @@ rule render_strip:
         frames=lambda wc: f"results/renders/{wc.dataset}/{wc.area}/{SHARDS[0]}/frames.parquet",
     output:
         path=report(
-            caption="../report/strip.rst",
             "results/renders/{dataset}/{area}/strip.png",
+            caption="../report/strip.rst",
             category="Renders",
             labels={
                 "dataset": "{dataset}",
@@ -67,8 +67,8 @@ rule render_strip:
             },
         ),
         turn=report(
-            caption="../report/strip.rst",
             "results/renders/{dataset}/{area}/strip_turn.png",
+            caption="../report/strip.rst",
             category="Renders",
             labels={
                 "dataset": "{dataset}",
