@@ -418,11 +418,34 @@ def _set_determinism(threads: int = 0) -> None:
         torch.set_num_threads(int(threads))
 
 
+def _canonical(obj):
+    """A copy whose serialisation depends only on its values: fresh containers, interned
+    strings, tensors cloned into storages of their own. (Pickle memoises shared objects, so an
+    object graph rebuilt by a resumed run would otherwise give other bytes for equal content.)"""
+    import sys
+
+    import torch
+
+    if torch.is_tensor(obj):
+        return obj.detach().clone().contiguous()
+    if isinstance(obj, dict):
+        return {(sys.intern(k) if isinstance(k, str) else k): _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_canonical(v) for v in obj)
+    if isinstance(obj, str):
+        return sys.intern(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
 def _save_torch_atomic(obj, path: Path) -> None:
     import torch
 
     buf = _io.BytesIO()
-    torch.save(obj, buf)
+    torch.save(_canonical(obj), buf)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(buf.getvalue())
