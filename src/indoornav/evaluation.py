@@ -1151,3 +1151,25 @@ def dagger_stage(
                      "bc_dataset_hash": bc["dataset_hash"], "areas": sorted(areas)}
     finish_outputs(final, out_dir, out_checkpoint)
     return final
+
+
+def area_inputs(areas) -> dict[str, dict[str, str]]:
+    """The files the simulator reads per area (floor plan folder, mesh), by the workflow's layout."""
+    return {
+        a: {
+            "floorplan": f"results/floorplans/{a}",
+            "mesh": f"results/scenes/{a}/mesh.ply",
+            "labels": f"results/scenes/{a}/mesh_labels.parquet",
+        }
+        for a in areas
+    }
+
+
+def single_thread_default(cfg: dict) -> dict:
+    """``cfg`` with ``learning.num_threads`` 1 unless set: one torch thread measured 3x faster
+    than two on the 2-core machine (bench/train.py)."""
+    cfg = dict(cfg)
+    learning = dict(cfg.get("learning") or {})
+    learning["num_threads"] = learning.get("num_threads") or 1
+    cfg["learning"] = learning
+    return cfg
