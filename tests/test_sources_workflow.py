@@ -28,6 +28,7 @@ def test_mixed_sources_in_one_run(tmp_path, small_area_files):
 
     cfg = {
         "areas": ["Area_1", "Area_7", "Area_8", "Area_9"],
+        "learning": {"train_areas": ["Area_1", "Area_7"], "test_areas": ["Area_8"]},
         "scenes": {
             "synthetic": {"width_range": [13.0, 14.0], "depth_range": [10.0, 11.0], "density": 900},
             "per_area": {
