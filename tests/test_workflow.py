@@ -48,7 +48,7 @@ def test_changing_one_variant_reruns_only_its_jobs(tiny_run, tmp_path):
     cfg["datasets"]["rgbd64"]["width"] = 40
     changed = write_config(tmp_path / "changed.yaml", cfg)
     rules = sorted({r for r, _ in planned_jobs(d, changed)})
-    assert set(rules) <= {"render", "render_summary", "render_strip", "train", "dagger", "evaluate", "all"}
+    assert set(rules) <= {"render", "render_summary", "render_strip", "train", "dagger", "evaluate", "eval_table", "all"}
     assert {"render", "train", "evaluate"} <= set(rules)
     # Nothing upstream of the renders moves.
     assert not {"synthesize", "ingest_points", "floorplan", "trajectories"} & set(rules)
