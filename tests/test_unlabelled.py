@@ -109,39 +109,7 @@ def test_y_up_mesh_with_auto_up(tmp_path):
     from indoornav.mesh import LabelledMesh
     from indoornav.scenes.stanford2d3ds import write_semantic_obj
 
-    def box(lo, hi):
-        x0, y0, z0 = lo
-        x1, y1, z1 = hi
-        v = np.array(
-            [
-                [x0, y0, z0],
-                [x1, y0, z0],
-                [x1, y1, z0],
-                [x0, y1, z0],
-                [x0, y0, z1],
-                [x1, y0, z1],
-                [x1, y1, z1],
-                [x0, y1, z1],
-            ],
-            float,
-        )
-        t = np.array(
-            [
-                [0, 2, 1],
-                [0, 3, 2],
-                [4, 5, 6],
-                [4, 6, 7],
-                [0, 1, 5],
-                [0, 5, 4],
-                [1, 2, 6],
-                [1, 6, 5],
-                [2, 3, 7],
-                [2, 7, 6],
-                [3, 0, 4],
-                [3, 4, 7],
-            ]
-        )
-        return v, t
+    from mesh_utils import box
 
     parts = [box((0, 0, 0), (8, 6, 2.8)), box((2, 2, 0), (3, 3.5, 0.75)), box((5, 1, 0), (6.2, 1.6, 1.8))]
     v = np.concatenate([p[0] for p in parts])

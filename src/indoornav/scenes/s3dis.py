@@ -100,7 +100,6 @@ def list_annotations(room_dir: Path, unknown_classes: str = "clutter", warn=None
             "(one file per object, lines 'x y z r g b')"
         )
     out: list[Annotation] = []
-    seen_hash: dict[tuple[str, int], str] = {}
     files = sorted(ann_dir.iterdir(), key=lambda p: p.name)
     for p in files:
         if p.name in _JUNK or p.name.startswith(".") or not p.is_file():

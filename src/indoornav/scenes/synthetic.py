@@ -451,7 +451,6 @@ class _Builder:
                 if axis == "x":
                     ys = sorted([c + sign * t / 2, c + sign * (t / 2 + w)])
                     self.add((d0, ys[0], z0), (d0 + leaf_t, ys[1], z0 + p.door_height - 0.02), "door", dname)
-                    ko = (d0 - 0.3, min(c, ys[0]) - 0.9 if sign < 0 else c, d1 + 0.3, max(c, ys[1]) + 0.9 if sign > 0 else c)
                     # keep-outs in both rooms in front of the door
                     for rr in (i, j):
                         rn = self.cells[rr][2]
@@ -944,7 +943,7 @@ def ground_truth_free(
     cy = oy + (h - np.arange(h) - 0.5) * resolution
     floor = np.zeros((h, w), bool)
 
-    def span(a0, a1, o, n, strict):
+    def span(a0, a1, o, n):
         # Cell indices whose [o + i r, o + (i+1) r] intersects (a0, a1) (open interval).
         i0 = int(np.floor((a0 - o) / resolution))
         i1 = int(np.ceil((a1 - o) / resolution))
@@ -966,9 +965,9 @@ def ground_truth_free(
             floor &= ~(my[:, None] & mx[None, :])
         if not in_band:
             continue
-        c0, c1 = span(b.lo[0] - tol, b.hi[0] + tol, ox, w, False)
+        c0, c1 = span(b.lo[0] - tol, b.hi[0] + tol, ox, w)
         # rows: y increases upwards; row = h - 1 - floor((y - oy)/res)
-        j0, j1 = span(b.lo[1] - tol, b.hi[1] + tol, oy, h, False)
+        j0, j1 = span(b.lo[1] - tol, b.hi[1] + tol, oy, h)
         if c1 > c0 and j1 > j0:
             busy[h - j1 : h - j0, c0:c1] = True
     return floor & ~busy
