@@ -192,18 +192,11 @@ class GridWorld:
         key = (round(float(gx), 6), round(float(gy), 6))
         f = self._fields.get(key)
         if f is None:
-            plan = self.plan
-            gr, gc = plan.world_to_pixel(gx, gy)
-            rr, cc = np.mgrid[gr - 1 : gr + 2, gc - 1 : gc + 2]
-            rr, cc = rr.ravel(), cc.ravel()
-            ok = plan.in_bounds(rr, cc)
-            rr, cc = rr[ok], cc[ok]
-            wx, wy = plan.pixel_to_world(rr, cc)
-            seed_vals = np.hypot(wx - gx, wy - gy) / plan.resolution
+            rr, cc, dist = self._around(gx, gy)
             # Seeds must be valid cells in line of sight of the goal.
-            keep = np.array([self.valid[r, c] for r, c in zip(rr, cc)], bool)
-            D = grid_geodesic(self.valid, np.stack([rr[keep], cc[keep]], 1), seed_vals[keep])
-            f = D * plan.resolution
+            keep = self.valid[rr, cc]
+            D = grid_geodesic(self.valid, np.stack([rr[keep], cc[keep]], 1), dist[keep] / self.plan.resolution)
+            f = D * self.plan.resolution
             if len(self._fields) > 256:
                 self._fields.clear()
             self._fields[key] = f
@@ -215,6 +208,12 @@ class GridWorld:
         if math.hypot(x - gx, y - gy) <= self.plan.resolution:
             return math.hypot(x - gx, y - gy)
         f = self.field(gx, gy)
+        rr, cc, dist = self._around(x, y)
+        v = f[rr, cc] + dist
+        return float(v.min()) if len(v) else float("inf")
+
+    def _around(self, x: float, y: float):
+        """The in-map cells of the 3x3 block around (x, y) and their centres' distances to it."""
         plan = self.plan
         r, c = plan.world_to_pixel(x, y)
         rr, cc = np.mgrid[r - 1 : r + 2, c - 1 : c + 2]
@@ -222,8 +221,7 @@ class GridWorld:
         ok = plan.in_bounds(rr, cc)
         rr, cc = rr[ok], cc[ok]
         wx, wy = plan.pixel_to_world(rr, cc)
-        v = f[rr, cc] + np.hypot(wx - x, wy - y)
-        return float(v.min()) if len(v) else float("inf")
+        return rr, cc, np.hypot(wx - x, wy - y)
 
     def sample_pairs(self, n: int, seed: int, min_geodesic: float = 1.0, max_geodesic: float = 1e9) -> list[tuple]:
         """``n`` (start_x, start_y, start_yaw, goal_x, goal_y) with geodesic distance in range."""
