@@ -90,25 +90,88 @@ def test_different_duplicate_is_kept(tmp_path):
     assert any("different content" in w for w in warnings)
 
 
-@pytest.mark.parametrize(
-    "content,pattern",
-    [
-        (GOOD + b"1.0 2.0 0.3 1 2\n", r"floor_1.txt:3: 5 field\(s\).*expected 6"),  # truncated line
-        (GOOD + b"1.0 2.0\n", r"floor_1.txt:3: 2 field\(s\)"),
-        (b"1.0 abc 0.3 1 2 3\n", r"floor_1.txt:1: field 2 \(y\) is 'abc', not a number"),
-        (GOOD + b"nan 2.0 0.3 1 2 3\n", r"floor_1.txt:3: coordinate x is nan; expected a finite"),
-        (b"1.0 2.0 inf 1 2 3\n", r"floor_1.txt:1: coordinate z is inf"),
-        (b"1.0 2.0 0.3 1 2 300\n", r"floor_1.txt:1: colour b = '300'"),
-    ],
-)
-def test_unreadable_input_names_file_and_line(tmp_path, content, pattern):
+BAD_LINES = [
+    (GOOD + b"1.0 2.0 0.3 1 2\n", r"floor_1.txt:3: 5 field\(s\).*expected 6"),  # truncated line
+    (GOOD + b"1.0 2.0\n", r"floor_1.txt:3: 2 field\(s\)"),
+    (GOOD + b"1.0 abc 0.3 1 2 3\n", r"floor_1.txt:3: field 2 \(y\) is 'abc', not a number"),
+    (GOOD + b"nan 2.0 0.3 1 2 3\n", r"floor_1.txt:3: coordinate x is 'nan'; expected a finite"),
+    (GOOD + b"1.0 2.0 inf 1 2 3\n", r"floor_1.txt:3: coordinate z is 'inf'"),
+    (GOOD + b"1.0 2.0 0.3 1 2 300\n", r"floor_1.txt:3: colour b = '300'"),
+]
+
+
+@pytest.mark.parametrize("content,pattern", BAD_LINES)
+def test_strict_unreadable_line_is_an_error_naming_file_and_line(tmp_path, content, pattern):
     area = _room(tmp_path, files={"floor_1.txt": content})
     out = tmp_path / "p.parquet"
     out.write_bytes(b"previous run")  # a file produced earlier must survive a failed ingest
-    with pytest.raises(IngestError, match=pattern):
-        ingest_area(area, out, tmp_path / "r.csv")
+    with pytest.raises(IngestError, match=pattern + ".*scenes.strict: false"):
+        ingest_area(area, out, tmp_path / "r.csv", strict=True)
     assert out.read_bytes() == b"previous run"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".p.parquet")]
+
+
+@pytest.mark.parametrize("content,pattern", BAD_LINES)
+def test_unreadable_line_is_dropped_counted_and_named(tmp_path, content, pattern):
+    area = _room(tmp_path, files={"floor_1.txt": content, "wall_1.txt": GOOD})
+    warnings = []
+    info = ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    assert any(__import__("re").search(pattern + ".*line dropped", w) for w in warnings), warnings
+    assert info["n_points"] == 4
+    assert info["dropped_lines"] == {"hallway_6/Annotations/floor_1.txt": 1}
+    t = pq.read_table(tmp_path / "p.parquet").to_pandas()
+    assert sorted(t.x.tolist()) == [1.0, 1.0, 1.5, 1.5]
+
+
+def _lines(n, bad_index, bad):
+    lines = [b"%d.500 -9.100 0.000 146 137 106" % i for i in range(n)]
+    lines[bad_index] = bad
+    return b"\n".join(lines) + b"\n"
+
+
+def test_corrupt_bytes_inside_numbers_are_repaired_with_a_warning(tmp_path):
+    """The real defects: 0x10 inside a number (Area_5/office_19 ceiling_1.txt) and a corrupt byte
+    whose replacement by a space would give 7 fields (Area_3/hallway_2, line 926337)."""
+    area = _room(tmp_path, room="office_19", files={
+        "ceiling_1.txt": _lines(50, 20, b"20.500 -9.100 103.0\x100000 146 137 106"),
+        "floor_1.txt": _lines(50, 30, b"19.302 -9.1\x000 1.785 146 137 106"),
+        "wall_1.txt": _lines(50, 40, b"40.500 -9.100 0.000 14\xb76 137 106"),
+    })
+    warnings = []
+    info = ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append)
+    text = "\n".join(warnings)
+    assert "ceiling_1.txt:21: corrupt byte(s)" in text and "'20.500 -9.100 103.00000 146 137 106'" in text
+    assert "floor_1.txt:31: corrupt byte(s)" in text and "'19.302 -9.10 1.785 146 137 106'" in text
+    assert "wall_1.txt:41" in text
+    assert info["n_points"] == 150 and info["dropped_lines"] == {}
+    t = pq.read_table(tmp_path / "p.parquet").to_pandas()
+    assert np.isclose(t[t.cls == CLASS_ID["ceiling"]].z.max(), 103.0)
+    assert ((t.cls == CLASS_ID["floor"]) & np.isclose(t.x, 19.302) & np.isclose(t.y, -9.10)).sum() == 1
+    assert ((t.cls == CLASS_ID["wall"]) & np.isclose(t.x, 40.5)).sum() == 1
+    one = _room(tmp_path / "one", room="office_19", files={"ceiling_1.txt": _lines(50, 20, b"1 2 103.0\x100000 1 2 3")})
+    with pytest.raises(IngestError, match=r"ceiling_1.txt:21: corrupt byte.*scenes.strict: false"):
+        ingest_area(one, tmp_path / "p2.parquet", tmp_path / "r2.csv", strict=True)
+    with pytest.raises(IngestError, match=r"NUL byte.*scenes.strict: false"):
+        ingest_area(_room(tmp_path / "nul", files={"floor_1.txt": b"1 2 3 4\x005 6\n"}), tmp_path / "p3.parquet",
+                    tmp_path / "r3.csv", strict=True)
+
+
+def test_tabs_runs_of_spaces_blank_lines_and_float_colours_are_read(tmp_path):
+    messy = b"\n  1.0\t2.0   0.01 10 20 30  \n\n\n1.5 2.5\t\t0.02 11.0 21 31\r\n\n"
+    area = _room(tmp_path, files={"floor_1.txt": messy, "wall_1.txt": b"3 4 0.5 100.0 200.0 0.0"})
+    warnings = []
+    info = ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv", warn=warnings.append, strict=True)
+    assert info["n_points"] == 3 and not warnings
+    t = pq.read_table(tmp_path / "p.parquet").to_pandas().sort_values("x")
+    assert t.x.tolist() == [1.0, 1.5, 3.0] and t.r.tolist() == [10, 11, 100] and t.g.tolist() == [20, 21, 200]
+    assert t.r.dtype == np.uint8
+
+
+def test_another_format_is_an_error_not_a_thousand_dropped_lines(tmp_path):
+    """Comma decimals are not a defect to survive line by line: the file is refused with the fix."""
+    area = _room(tmp_path, files={"floor_1.txt": b"2,5478 0,8094 0,0000 10 20 30\n" * 50})
+    with pytest.raises(IngestError, match=r"floor_1.txt: 50 of 50 lines do not parse.*comma decimals"):
+        ingest_area(area, tmp_path / "p.parquet", tmp_path / "r.csv")
 
 
 def test_empty_annotation_file_is_skipped_with_warning(tmp_path):

@@ -44,6 +44,7 @@ rule ingest_points:
     params:
         area_dir=lambda wc: s3dis_dir(wc.area),
         unknown_classes=config["scenes"]["unknown_classes"],
+        strict=config["scenes"].get("strict", False),
     script:
         "../scripts/ingest_points.py"
 

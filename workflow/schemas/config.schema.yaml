@@ -43,6 +43,12 @@ properties:
         enum: [clutter, error]
         default: clutter
         description: What an annotation file of an unknown class becomes (a warning and clutter, or an error).
+      strict:
+        type: boolean
+        default: false
+        description: >-
+          s3dis - false repairs corrupt bytes inside fields and drops lines that do not parse, with a
+          warning naming file and line; true makes both an error.
       per_area:
         type: object
         default: {}

@@ -8,6 +8,7 @@ info = ingest_area(
     out.points,
     out.rooms,
     unknown_classes=snakemake.params.unknown_classes,
+    strict=snakemake.params.strict,
     progress=lambda room, n: log.info("%s: %d points", room, n),
 )
 log.info("done: %s", info)

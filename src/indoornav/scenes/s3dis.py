@@ -14,11 +14,23 @@ Known defects of the real data survive with a warning that names the file and li
   duplicate is skipped, a different one is kept as its own instance;
 * ``.DS_Store`` / ``Icon`` files and anything else that is not ``<class>_<i>.txt``: skipped;
 * ``stairs`` is read as ``clutter``; other unknown classes are mapped to clutter with a
-  warning (``unknown_classes="clutter"``, the default) or are an error (``"error"``).
+  warning (``unknown_classes="clutter"``, the default) or are an error (``"error"``);
+* a control byte (or any byte that is not printable ASCII) inside a field, such as the 0x10
+  of ``Area_5/office_19/Annotations/ceiling_1.txt`` (``103.0\x100000``) or the corrupt byte
+  of ``Area_3/hallway_2/hallway_2.txt`` line 926337: the byte is read as a space, or else
+  deleted, whichever makes the line six valid fields (a warning names file, line and the
+  repaired text);
+* a line that still does not parse (truncated, a field that is not a number, NaN or infinite
+  coordinates, a colour outside 0..255) is dropped; the dropped lines are counted per file
+  and a warning names the file and the first such line. A file where more than 1% of the
+  lines (and more than 10) do not parse is an error: that is another format, not a defect
+  (comma decimals, a header, other columns).
+* tabs, runs of spaces, leading / trailing blanks and blank lines are whitespace (as
+  ``numpy.loadtxt`` reads them); colours written as integral floats (``100.0``) are read.
 
-Input it cannot read (a truncated line, a field that is not a number, NaN or infinite
-coordinates, a room without an ``Annotations`` folder) stops with an
-:class:`IngestError` naming the file, the line and what was expected.
+``strict=True`` (``scenes.strict: true``) makes every repair and every dropped line an
+:class:`IngestError` naming the file, the line and what was expected; so is, always, a room
+without an ``Annotations`` folder.
 """
 
 from __future__ import annotations
@@ -135,14 +147,48 @@ def _file_hash(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def _clean(data: bytes, path: Path, warn) -> bytes:
-    """Fix the known byte-level defects (NUL for space, CRLF) with a warning naming the line."""
+_BLANKS = re.compile(rb"[ \t\v\f]+")
+_EMPTY_LINES = re.compile(rb"\n\n+")
+# Bytes that cannot be part of 'x y z r g b': control bytes (but tab / newline / CR) and non-ASCII.
+_CORRUPT = re.compile(rb"[\x00-\x08\x0e-\x1f\x7f-\xff]")
+STRICT_HINT = "set scenes.strict: false to drop or repair such lines with a warning"
+LENIENT_HINT = "set scenes.strict: true to make this an error"
+
+
+def _line_of(data: bytes, offset: int) -> int:
+    return data.count(b"\n", 0, offset) + 1
+
+
+def _normalise(data: bytes) -> bytes:
+    """CRLF / CR to LF; tabs and runs of blanks to one space; no blank, leading or trailing blanks."""
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if b"\t" in data or b"  " in data or b"\x0b" in data or b"\x0c" in data:
+        data = _BLANKS.sub(b" ", data)
+    if b" \n" in data or b"\n " in data or data[:1] == b" ":
+        data = data.replace(b" \n", b"\n").replace(b"\n ", b"\n")
+        if data[:1] == b" ":
+            data = data[1:]
+    if b"\n\n" in data:
+        data = _EMPTY_LINES.sub(b"\n", data)
+    if data[:1] == b"\n":
+        data = data[1:]
+    if data and not data.endswith(b"\n"):
+        data += b"\n"
+    return data
+
+
+def _clean(data: bytes, path: Path, warn, strict: bool = False) -> bytes:
+    """Fix the known byte-level defects (NUL for space, CRLF, irregular blanks) with a warning naming the line."""
     nul = data.find(b"\x00")
     if nul >= 0:
         n = data.count(b"\x00")
-        line = data.count(b"\n", 0, nul) + 1
+        line = _line_of(data, nul)
+        if strict:
+            raise IngestError(f"{path}:{line}: {n} NUL byte(s) in the file (known S3DIS defect); {STRICT_HINT}")
         _warn(warn, f"{path}:{line}: {n} NUL byte(s) read as space (known S3DIS defect)")
         data = data.replace(b"\x00", b" ")
+    # Only what is cheap here; irregular blanks are normalised for a file the fast reader refuses.
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     if data and not data.endswith(b"\n"):
@@ -150,32 +196,122 @@ def _clean(data: bytes, path: Path, warn) -> bytes:
     return data
 
 
-def _diagnose(data: bytes, path: Path) -> IngestError:
-    """Find the first unreadable line of a file (only on the error path) and describe it."""
-    for i, raw in enumerate(data.split(b"\n"), start=1):
-        if not raw.strip():
-            if i == data.count(b"\n") + 1:
-                break
-            return IngestError(f"{path}:{i}: empty line; expected 'x y z r g b' (six numbers)")
-        fields = raw.split()
-        if len(fields) != 6:
-            return IngestError(
-                f"{path}:{i}: {len(fields)} field(s) {raw[:80]!r}; expected 6 ('x y z r g b'). "
-                "The file may be truncated or damaged."
-            )
-        for k, f in enumerate(fields):
-            try:
-                v = float(f)
-            except ValueError:
-                return IngestError(
-                    f"{path}:{i}: field {k + 1} ({POINT_COLUMNS[k]}) is {f.decode(errors='replace')!r}, "
-                    "not a number; expected 'x y z r g b'"
-                )
-            if k >= 3 and not (0 <= v <= 255 and v == int(v)):
-                return IngestError(
-                    f"{path}:{i}: colour {POINT_COLUMNS[k]} = {f.decode()!r}; expected an integer 0..255"
-                )
-    return IngestError(f"{path}: could not be parsed as 'x y z r g b' lines")
+def _check_line(fields: list[bytes]) -> str | None:
+    """None when ``fields`` are a valid 'x y z r g b' point, else what is wrong."""
+    if len(fields) != 6:
+        return f"{len(fields)} field(s); expected 6 ('x y z r g b')"
+    for k, f in enumerate(fields):
+        try:
+            v = float(f)
+        except ValueError:
+            return f"field {k + 1} ({POINT_COLUMNS[k]}) is {f.decode(errors='replace')!r}, not a number"
+        if k < 3 and not np.isfinite(v):
+            return f"coordinate {POINT_COLUMNS[k]} is {f.decode()!r}; expected a finite number of metres"
+        if k >= 3 and not (0 <= v <= 255 and v == int(v)):
+            return f"colour {POINT_COLUMNS[k]} = {f.decode()!r}; expected an integer 0..255"
+    return None
+
+
+def _repair(raw: bytes, path: Path, warn, strict: bool) -> tuple[bytes, int]:
+    """Line by line (only for a file the fast reader refused): repair corrupt bytes, drop what
+    still does not parse. Returns the clean text and the number of dropped lines."""
+    if b"\r" in raw:
+        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    lines = raw.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    out: list[bytes] = []
+    repaired: list[str] = []
+    dropped: list[tuple[int, str, bytes]] = []
+    for i, line in enumerate(lines, start=1):
+        fields = line.split()
+        if not fields:
+            continue  # a blank line is whitespace
+        why = _check_line(fields)
+        if why is None:
+            out.append(b" ".join(fields))
+            continue
+        if _CORRUPT.search(line):
+            # A corrupt byte stands for a lost space, or sits inside a number: try both.
+            fixed = None
+            for cand in (_CORRUPT.sub(b" ", line), _CORRUPT.sub(b"", line)):
+                if _check_line(cand.split()) is None:
+                    fixed = cand
+                    break
+            if fixed is not None:
+                if strict:
+                    raise IngestError(
+                        f"{path}:{i}: corrupt byte(s) in {line[:80]!r} (the line would read as "
+                        f"{b' '.join(fixed.split()).decode()!r}); {STRICT_HINT}"
+                    )
+                repaired.append(f"{path}:{i}: corrupt byte(s) in {line[:80]!r} removed, read as "
+                                f"{b' '.join(fixed.split()).decode()!r}")
+                out.append(b" ".join(fixed.split()))
+                continue
+        if strict:
+            raise IngestError(f"{path}:{i}: {why}: {line[:80]!r}. The file may be truncated or damaged; {STRICT_HINT}")
+        dropped.append((i, why, line))
+    for msg in repaired[:5]:
+        _warn(warn, msg + " (known S3DIS defect)")
+    if len(repaired) > 5:
+        _warn(warn, f"{path}: {len(repaired) - 5} more line(s) repaired the same way")
+    n_lines = len(out) + len(dropped)
+    if dropped and len(dropped) > max(10, 0.01 * n_lines):
+        i, why, line = dropped[0]
+        hint = ""
+        if re.search(rb"\d,\d", raw[:65536]):
+            hint = " The file seems to use comma decimals ('2,5478'); write points with a decimal point."
+        raise IngestError(
+            f"{path}: {len(dropped)} of {n_lines} lines do not parse as 'x y z r g b' (first: line {i}: {why}: "
+            f"{line[:80]!r}); this is not a known defect but another format.{hint}"
+        )
+    if dropped:
+        i, why, line = dropped[0]
+        more = f" (and {len(dropped) - 1} more)" if len(dropped) > 1 else ""
+        _warn(warn, f"{path}:{i}: {why}: {line[:80]!r}; line dropped{more}: {len(dropped)} line(s) of {path.name} "
+                    f"dropped; {LENIENT_HINT}")
+    text = b"\n".join(out)
+    return (text + b"\n" if text else b""), len(dropped)
+
+
+def _parse_options():
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    read = pcsv.ReadOptions(column_names=list(POINT_COLUMNS), use_threads=True, block_size=1 << 20)
+    parse = pcsv.ParseOptions(delimiter=" ", quote_char=False, double_quote=False, escape_char=False,
+                              ignore_empty_lines=False)
+    # Colours are read as float32 then checked integral: '100.0' is a colour too.
+    types = {c: pa.float32() for c in POINT_COLUMNS}
+    conv = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False, quoted_strings_can_be_null=False)
+    return read, parse, conv
+
+
+def _fast_parse(blob: bytes):
+    """The table of clean text, or None when pyarrow refuses it or a value is out of range."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    read, parse, conv = _parse_options()
+    try:
+        t = pcsv.read_csv(io.BytesIO(blob), read_options=read, parse_options=parse, convert_options=conv)
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    cols = {}
+    for c in POINT_COLUMNS:
+        col = t.column(c)
+        if col.null_count:  # 'nan' / empty fields are read as null
+            return None
+        a = col.to_numpy()
+        if c in "xyz":
+            if not np.isfinite(a).all():
+                return None
+            cols[c] = a
+        else:
+            if not ((a >= 0) & (a <= 255) & (a == np.floor(a))).all():
+                return None
+            cols[c] = a.astype(np.uint8)
+    return pa.table({c: cols[c] for c in POINT_COLUMNS})
 
 
 def read_room(
@@ -184,59 +320,52 @@ def read_room(
     instance_start: int,
     unknown_classes: str = "clutter",
     warn=None,
+    strict: bool = False,
+    dropped: dict[str, int] | None = None,
 ):
-    """One room as a pyarrow Table (x, y, z, r, g, b, cls, instance, room), and the next instance id."""
+    """One room as a pyarrow Table (x, y, z, r, g, b, cls, instance, room), the next instance id
+    and the annotations read. Lines dropped are counted per file in ``dropped`` (path -> count)."""
     import pyarrow as pa
-    import pyarrow.csv as pcsv
 
     room_dir = Path(room_dir)
     anns = list_annotations(room_dir, unknown_classes, warn)
-    bufs, counts, kept = [], [], []
+    raws, bufs, kept = [], [], []
     for a in anns:
-        data = a.path.read_bytes()
-        if not data.strip():
+        raw = a.path.read_bytes()
+        if not raw.strip():
             _warn(warn, f"{a.path}: empty annotation file; skipped")
             continue
-        data = _clean(data, a.path, warn)
-        bufs.append(data)
-        counts.append(data.count(b"\n"))
+        raws.append(raw)
+        bufs.append(_clean(raw, a.path, warn, strict))
         kept.append(a)
     if not bufs:
         raise IngestError(f"{room_dir}/Annotations: no points in any annotation file")
-    blob = b"".join(bufs)
-    read = pcsv.ReadOptions(column_names=list(POINT_COLUMNS), use_threads=True, block_size=1 << 20)
-    parse = pcsv.ParseOptions(delimiter=" ", quote_char=False, double_quote=False, escape_char=False,
-                              ignore_empty_lines=False)
-    types = {c: pa.float32() for c in POINT_COLUMNS[:3]}
-    types.update({c: pa.uint8() for c in POINT_COLUMNS[3:]})
-    conv = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False, quoted_strings_can_be_null=False)
-    try:
-        t = pcsv.read_csv(io.BytesIO(blob), read_options=read, parse_options=parse, convert_options=conv)
-    except (pa.ArrowInvalid, pa.ArrowTypeError):
-        for a, data in zip(kept, bufs):
-            try:
-                pcsv.read_csv(io.BytesIO(data), read_options=read, parse_options=parse, convert_options=conv)
-            except (pa.ArrowInvalid, pa.ArrowTypeError):
-                raise _diagnose(data, a.path) from None
-        raise
+    t = _fast_parse(b"".join(bufs))
+    if t is None or t.num_rows != sum(b.count(b"\n") for b in bufs):
+        # Some file has a defect: find it (file by file), then repair it line by line.
+        for j, a in enumerate(kept):
+            if _fast_parse(bufs[j]) is not None and bufs[j][:1] != b"\n" and b"\n\n" not in bufs[j]:
+                continue
+            bufs[j] = _normalise(bufs[j])  # tabs, runs of spaces, blank lines
+            tj = _fast_parse(bufs[j])
+            if tj is None or tj.num_rows != bufs[j].count(b"\n"):
+                bufs[j], n_drop = _repair(raws[j], a.path, warn, strict)
+                if n_drop and dropped is not None:
+                    dropped[str(a.path)] = dropped.get(str(a.path), 0) + n_drop
+        keep = [j for j, b in enumerate(bufs) if b]
+        for j in range(len(bufs)):
+            if not bufs[j]:
+                _warn(warn, f"{kept[j].path}: no readable points left; skipped")
+        bufs, kept = [bufs[j] for j in keep], [kept[j] for j in keep]
+        if not bufs:
+            raise IngestError(f"{room_dir}/Annotations: no readable points in any annotation file")
+        t = _fast_parse(b"".join(bufs))
+        if t is None:  # cannot happen: every line was checked
+            raise IngestError(f"{room_dir}: could not be parsed as 'x y z r g b' lines")
+    counts = [b.count(b"\n") for b in bufs]
     if t.num_rows != sum(counts):
         # A line pyarrow read differently from our newline count (should not happen).
         raise IngestError(f"{room_dir}: read {t.num_rows} points but counted {sum(counts)} lines")
-    # Coordinates must be finite: one vectorised check, the file and line found only on failure.
-    import pyarrow.compute as pc
-
-    # ('nan' is read as null by pyarrow, so nulls count as not finite too.)
-    if not all(t.column(c).null_count == 0 and pc.all(pc.is_finite(t.column(c))).as_py() for c in ("x", "y", "z")):
-        xyz = np.stack([t.column(c).to_numpy(zero_copy_only=False) for c in ("x", "y", "z")], axis=1)
-        bad = ~np.isfinite(xyz).all(axis=1)
-        first = int(np.argmax(bad))
-        ends = np.cumsum(counts)
-        k = int(np.searchsorted(ends, first, side="right"))
-        line = first - (int(ends[k - 1]) if k else 0) + 1
-        c = "xyz"[int(np.argmax(~np.isfinite(xyz[first])))]
-        raise IngestError(
-            f"{kept[k].path}:{line}: coordinate {c} is {xyz[first]['xyz'.index(c)]}; expected a finite number of metres"
-        )
     counts_a = np.asarray(counts)
     cls = np.repeat(np.array([a.cls for a in kept], np.uint8), counts_a)
     inst = np.repeat(np.arange(instance_start, instance_start + len(kept), dtype=np.int32), counts_a)
@@ -253,6 +382,7 @@ def ingest_area(
     unknown_classes: str = "clutter",
     warn=None,
     progress: Callable[[str, int], None] | None = None,
+    strict: bool = False,
 ) -> dict:
     """Stream an S3DIS area into ``points.parquet`` (one row group per room) and ``rooms.csv``."""
     import pyarrow as pa
@@ -289,12 +419,13 @@ def ingest_area(
             write_statistics=False,
             column_encoding={"x": "BYTE_STREAM_SPLIT", "y": "BYTE_STREAM_SPLIT", "z": "BYTE_STREAM_SPLIT"},
         ) as w:
-            fut = pool.submit(read_room, rooms[0], ids[rooms[0].name], inst, unknown_classes, warn)
+            dropped: dict[str, int] = {}
+            fut = pool.submit(read_room, rooms[0], ids[rooms[0].name], inst, unknown_classes, warn, strict, dropped)
             for k, r in enumerate(rooms):
                 t, inst_next, anns = fut.result()
                 if k + 1 < len(rooms):
                     nr = rooms[k + 1]
-                    fut = pool.submit(read_room, nr, ids[nr.name], inst_next, unknown_classes, warn)
+                    fut = pool.submit(read_room, nr, ids[nr.name], inst_next, unknown_classes, warn, strict, dropped)
                 for j, a in enumerate(anns):
                     instances.append((inst + j, a.cls_name, a.index, r.name))
                 inst = inst_next
@@ -304,4 +435,13 @@ def ingest_area(
                     progress(r.name, t.num_rows)
     lines = ["id,name,type"] + [f"{ids[r.name]},{r.name},{split_room_name(r.name)[0]}" for r in rooms]
     write_text_atomic(rooms_out, "\n".join(lines) + "\n")
-    return {"area": area_dir.name, "n_points": n_points, "n_rooms": len(rooms), "n_instances": inst - 1}
+    if dropped:
+        _warn(warn, f"{area_dir.name}: {sum(dropped.values())} unreadable line(s) dropped in {len(dropped)} file(s): "
+                    + ", ".join(f"{Path(k).relative_to(area_dir)}: {v}" for k, v in sorted(dropped.items())))
+    return {
+        "area": area_dir.name,
+        "n_points": n_points,
+        "n_rooms": len(rooms),
+        "n_instances": inst - 1,
+        "dropped_lines": {str(Path(k).relative_to(area_dir)): v for k, v in sorted(dropped.items())},
+    }
