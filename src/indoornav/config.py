@@ -1,20 +1,37 @@
-"""Configuration: validated against ``workflow/schemas/config.schema.yaml``, defaults filled in.
+"""Configuration: one validation against the schema, defaults filled in, cross-key checks.
 
-Unknown keys are errors that name the key and its nearest valid spelling; type and range
-errors name the key path and what was expected. The Snakefile calls :func:`validate_config`
-at start, and the package's entry points call :func:`load_config`.
+The schema ships inside the package (``indoornav/schemas/config.schema.yaml``; in the checkout
+it is ``workflow/schemas/config.schema.yaml``). Unknown keys are errors that name the key and
+its nearest valid spelling; type and range errors name the key path and what was expected;
+cross-key checks (ranges whose minimum exceeds their maximum, areas named by the learning keys,
+variants named by ``default_*``, empty sections, sizes that cannot work together) run in the
+same pass, so a config fails at start, naming the key. The Snakefile (``common.smk``) and
+every CLI command call :func:`validate_config` (the CLI through :func:`load_config_files`).
 """
 
 from __future__ import annotations
 
 import copy
 import difflib
+import logging
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import yaml
 
-SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
+log = logging.getLogger(__name__)
+
+_PKG_SCHEMA = Path(__file__).resolve().parent / "schemas" / "config.schema.yaml"
+_REPO_SCHEMA = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
+SCHEMA_PATH = _PKG_SCHEMA if _PKG_SCHEMA.is_file() else _REPO_SCHEMA
+
+# Sections whose keys are variant names: an empty mapping in a user's config would be merged
+# with (not replace) the variants of config/config.yaml.
+VARIANT_SECTIONS = {"datasets": "default_datasets", "models": "default_models"}
+
+# [min, max] pairs of the synthetic generator.
+_RANGE_KEYS = ("width_range", "depth_range", "ceiling_height", "door_width", "hallway_width")
 
 
 class ConfigError(ValueError):
@@ -24,7 +41,7 @@ class ConfigError(ValueError):
 def load_schema(path: str | Path | None = None) -> dict:
     p = Path(path) if path else SCHEMA_PATH
     if not p.is_file():
-        raise ConfigError(f"{p}: config schema missing")
+        raise ConfigError(f"{p}: config schema missing (reinstall indoornav)")
     return yaml.safe_load(p.read_text())
 
 
@@ -83,10 +100,17 @@ def _fill_defaults(cfg: Any, schema: dict, root: dict) -> Any:
     return cfg
 
 
-def validate_config(config: dict, schema_path: str | Path | None = None, where: str = "config") -> dict:
-    """Validate ``config`` in place (defaults filled in) and return it."""
+def validate_config(config: dict, schema_path: str | Path | None = None, where: str = "config",
+                    user_files: Iterable[str | Path] = ()) -> dict:
+    """Validate ``config`` in place (defaults filled in, cross-key checks) and return it.
+
+    ``user_files`` are the config files merged on top of the defaults (Snakemake's
+    ``--configfile``): they are read again to catch what the merge hides (``datasets: {}``).
+    """
     import jsonschema
 
+    for f in user_files or ():
+        check_user_file(f)
     schema = load_schema(schema_path)
     if config is None:
         config = {}
@@ -96,7 +120,7 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
     filled = _fill_defaults(config, schema, schema)
     config.update(filled)
     validator = jsonschema.Draft7Validator(schema)
-    errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))
+    errors = sorted(validator.iter_errors(config), key=lambda e: [str(p) for p in e.absolute_path])
     if errors:
         e = errors[0]
         key = ".".join(str(p) for p in e.absolute_path) or "(top level)"
@@ -105,36 +129,176 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
     return config
 
 
+def _near(name: str, names: Iterable[str]) -> str:
+    near = difflib.get_close_matches(str(name), list(names), n=1, cutoff=0.5)
+    return f" (did you mean {near[0]!r}?)" if near else ""
+
+
+def learning_in_default_target(cfg: dict) -> bool:
+    """Whether the default target trains and evaluates (some default dataset and model)."""
+    return bool(cfg.get("default_datasets")) and bool(cfg.get("default_models"))
+
+
 def _check_semantics(cfg: dict, where: str) -> None:
-    """Cross-key checks that a JSON schema cannot express."""
-    areas = cfg.get("areas", [])
+    """Cross-key checks that a JSON schema cannot express, each naming the key and the fix."""
+    areas = list(cfg.get("areas", []))
     if len(set(areas)) != len(areas):
         raise ConfigError(f"{where}: config key 'areas' lists an area twice: {areas}")
-    learn = cfg.get("learning", {})
-    for key in ("train_areas", "test_areas"):
-        for a in learn.get(key, []) or []:
-            if a not in areas:
-                raise ConfigError(f"{where}: config key 'learning.{key}' names {a!r}, which is not in 'areas' {areas}")
-    if set(learn.get("train_areas", []) or []) & set(learn.get("test_areas", []) or []):
-        raise ConfigError(f"{where}: 'learning.train_areas' and 'learning.test_areas' overlap; test areas must be unseen")
     for name in (cfg.get("scenes", {}).get("per_area") or {}):
         if name not in areas:
-            raise ConfigError(f"{where}: config key 'scenes.per_area.{name}' names an area not in 'areas' {areas}")
+            raise ConfigError(f"{where}: config key 'scenes.per_area.{name}' names an area not in 'areas' {areas}"
+                              f"{_near(name, areas)}; add it to 'areas' or remove the override")
+
+    syn = cfg.get("scenes", {}).get("synthetic") or {}
+    for key in _RANGE_KEYS:
+        r = syn.get(key)
+        if isinstance(r, list) and len(r) == 2 and r[0] > r[1]:
+            raise ConfigError(f"{where}: config key 'scenes.synthetic.{key}' = {r}: the minimum is above the "
+                              f"maximum; write it [min, max], e.g. [{r[1]}, {r[0]}]")
+
     robot = cfg.get("robot", {})
     if robot and robot.get("camera_height", 0) > robot.get("height", 1e9):
         raise ConfigError(
-            f"{where}: robot.camera_height ({robot['camera_height']}) is above robot.height ({robot['height']})"
+            f"{where}: robot.camera_height ({robot['camera_height']}) is above robot.height ({robot['height']}); "
+            "the camera sits inside the robot: lower robot.camera_height or raise robot.height"
+        )
+    res = (cfg.get("floorplan") or {}).get("resolution")
+    radius = robot.get("radius") if robot else None
+    if res is not None and radius is not None and res > radius:
+        raise ConfigError(
+            f"{where}: config key 'floorplan.resolution' = {res} m per pixel is coarser than robot.radius = "
+            f"{radius} m: such a floor plan cannot show the doorways and corridors the robot fits through; "
+            "use a resolution of at most the robot radius (0.05 is the default)"
         )
 
+    traj = cfg.get("trajectories") or {}
+    if traj:
+        n, shards = traj.get("paths_per_area", 1), traj.get("n_shards", 1)
+        per = -(-n // shards) if n else 0  # the split of trajectories.shard_path_ids
+        empty = [k for k in range(shards) if k * per >= n]
+        if empty:
+            raise ConfigError(
+                f"{where}: config key 'trajectories.paths_per_area' = {n} leaves shard_{empty[0]:03d} of "
+                f"trajectories.n_shards = {shards} without a path (paths are split {per or 0} per shard): every shard "
+                f"needs one (the renders and their strips read each shard); set paths_per_area to a multiple of "
+                f"n_shards (at least {shards}) or lower n_shards"
+            )
+        lo, hi = traj.get("min_geodesic_m"), traj.get("max_geodesic_m")
+        if lo is not None and hi is not None and lo >= hi:
+            raise ConfigError(f"{where}: config key 'trajectories.min_geodesic_m' = {lo} is not below "
+                              f"trajectories.max_geodesic_m = {hi}; no start/goal pair can be drawn")
+        ev = cfg.get("evaluation") or {}
+        elo = ev.get("min_geodesic_m") if ev.get("min_geodesic_m") is not None else lo
+        ehi = ev.get("max_geodesic_m") if ev.get("max_geodesic_m") is not None else hi
+        if elo is not None and ehi is not None and elo >= ehi:
+            raise ConfigError(f"{where}: config keys 'evaluation.min_geodesic_m' = {elo} and "
+                              f"'evaluation.max_geodesic_m' = {ehi} (null means the trajectories value): the minimum "
+                              "is not below the maximum; no evaluation episode can be drawn")
 
-def load_config(path: str | Path, overrides: dict | None = None) -> dict:
+    for section, default_key in VARIANT_SECTIONS.items():
+        defined = cfg.get(section)
+        if not isinstance(defined, dict):
+            continue
+        for name in cfg.get(default_key) or []:
+            if name not in defined:
+                if not defined:
+                    raise ConfigError(
+                        f"{where}: config key '{section}' is empty but '{default_key}' lists {name!r}: define the "
+                        f"variant under '{section}', or set '{default_key}: []' for a run without them"
+                    )
+                raise ConfigError(
+                    f"{where}: config key '{default_key}' names {name!r}{_near(name, defined)}, which is not defined "
+                    f"under '{section}' (defined: {', '.join(defined)}); define it or remove it from {default_key}"
+                )
+        if len(set(cfg.get(default_key) or [])) != len(cfg.get(default_key) or []):
+            raise ConfigError(f"{where}: config key '{default_key}' lists a variant twice: {cfg[default_key]}")
+
+    learn = cfg.get("learning") or {}
+    if learn:
+        train, test = list(learn.get("train_areas") or []), list(learn.get("test_areas") or [])
+        named = train + test
+        missing = [a for a in named if a not in areas]
+        if learning_in_default_target(cfg):
+            if missing and len(missing) == len(named) and named:
+                # A run over other areas (a floor-plan-only config): run what it can, say what is left out.
+                log.warning(
+                    "%s: learning.train_areas %s and learning.test_areas %s name no area of 'areas' %s: the default "
+                    "target builds scenes, floor plans, trajectories and renders only (set the learning areas to "
+                    "areas of this run to train and evaluate)", where, train, test, areas)
+                cfg["default_models"] = []
+            else:
+                for key, lst in (("train_areas", train), ("test_areas", test)):
+                    if not lst:
+                        raise ConfigError(
+                            f"{where}: config key 'learning.{key}' is empty: training needs areas to train on and an "
+                            "unseen area to test on; name areas of 'areas', or set 'default_models: []' for a run "
+                            "without training")
+                    for a in lst:
+                        if a not in areas:
+                            raise ConfigError(
+                                f"{where}: config key 'learning.{key}' names {a!r}{_near(a, areas)}, which is not in "
+                                f"'areas' {areas}; add it to 'areas' or remove it from learning.{key}")
+        if set(train) & set(test):
+            raise ConfigError(f"{where}: 'learning.train_areas' and 'learning.test_areas' overlap in "
+                              f"{sorted(set(train) & set(test))}; test areas must be unseen in training")
+
+
+# ----------------------------------------------------------------------------------------
+# Config files (the CLI; Snakemake reads them itself)
+# ----------------------------------------------------------------------------------------
+
+
+def read_config_file(path: str | Path, what: str = "config file") -> dict:
+    """A YAML mapping from ``path``; missing files, bad YAML and non-mappings name the file."""
     p = Path(path)
     if not p.is_file():
-        raise ConfigError(f"{p}: config file missing")
+        raise ConfigError(f"{p}: {what} missing" + (" (it is a folder)" if p.is_dir() else ""))
     try:
-        cfg = yaml.safe_load(p.read_text()) or {}
+        doc = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: not valid YAML: {e}") from None
-    if overrides:
-        cfg.update(overrides)
-    return validate_config(cfg, where=str(p))
+        mark = getattr(e, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}{line}: not valid YAML ({getattr(e, 'problem', None) or e}); fix the syntax") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{p}: cannot read the {what} ({e})") from None
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{p}: expected a mapping of config keys (key: value lines), not a {type(doc).__name__}")
+    return doc
+
+
+def check_user_file(path: str | Path) -> None:
+    """Catch what Snakemake's merge of ``path`` over the defaults would hide."""
+    doc = read_config_file(path)
+    for section, default_key in VARIANT_SECTIONS.items():
+        if section in doc and isinstance(doc[section], dict) and not doc[section]:
+            raise ConfigError(
+                f"{path}: config key '{section}' is empty ({section}: {{}}); a config file is merged key by key on "
+                f"top of config/config.yaml, so an empty '{section}' keeps its variants and the default ones would "
+                f"be built; to build none set '{default_key}: []', or define the variants you want"
+            )
+
+
+def merge_config(base: dict, over: Mapping) -> dict:
+    """Snakemake's merge of a ``--configfile`` over the defaults: mappings key by key, the rest replaced."""
+    for key, value in over.items():
+        if isinstance(value, Mapping):
+            sub = base.get(key)
+            base[key] = merge_config(sub if isinstance(sub, dict) else {}, value)
+        else:
+            base[key] = copy.deepcopy(value)
+    return base
+
+
+def load_config_files(files: Iterable[str | Path], defaults: str | Path | None = None) -> dict:
+    """``defaults`` (when given and present) with ``files`` merged on top, as the workflow does; validated."""
+    files = [Path(f) for f in files]
+    cfg: dict = {}
+    if defaults is not None and Path(defaults).is_file():
+        cfg = read_config_file(defaults)
+    for f in files:
+        check_user_file(f)
+        cfg = merge_config(cfg, read_config_file(f))
+    where = str(files[-1]) if files else str(defaults or "config")
+    return validate_config(cfg, where=where)

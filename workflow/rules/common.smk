@@ -5,7 +5,7 @@ sys.path.insert(0, str(Path(workflow.basedir) / "src"))
 
 from indoornav.config import validate_config  # noqa: E402
 
-validate_config(config, where="config")
+validate_config(config, where="config", user_files=workflow.overwrite_configfiles or ())
 
 AREAS = list(config["areas"])
 DATASETS = list(config["datasets"])
