@@ -136,14 +136,6 @@ def shard_path_ids(shard: str, params: TrajectoryParams) -> range:
 # ----------------------------------------------------------------------------------------
 
 
-def _decide(x, y, yaw, carrot, space: ActionSpace):
-    """TURN toward the carrot when the heading error exceeds half a turn, else FORWARD."""
-    err = float(wrap_angle(math.atan2(carrot[1] - y, carrot[0] - x) - yaw))
-    if abs(err) > 0.5 * space.turn_angle + 1e-9:
-        return (TURN_LEFT if err > 0 else TURN_RIGHT), err
-    return MOVE_FORWARD, err
-
-
 @dataclass
 class Rollout:
     poses: np.ndarray  # (N, 3) x, y, yaw at which each action is taken
@@ -155,78 +147,39 @@ class Rollout:
         return path_length(self.poses[:, :2])
 
 
-def _segment_clear(cmap: ClearanceMap, p0, p1, extra: float) -> bool:
-    """The segment keeps clearance >= required + extra (a stricter line of sight)."""
-    n = max(1, int(math.ceil(math.hypot(p1[0] - p0[0], p1[1] - p0[1]) / cmap.resolution)))
-    t = np.linspace(0.0, 1.0, n + 1)
-    c = cmap.clearance_at(p0[0] + t * (p1[0] - p0[0]), p0[1] + t * (p1[1] - p0[1]))
-    return bool(c.min() >= cmap.required_clearance + extra - 1e-9)
-
-
-def _sight_pad(cmap: ClearanceMap, space: ActionSpace) -> float:
-    """Extra clearance a carrot segment needs so a FORWARD up to half a turn off it stays valid."""
-    return space.forward_step * math.sin(0.5 * space.turn_angle) + 0.5 * cmap.resolution
-
-
 def rollout_path(cmap: ClearanceMap, path: np.ndarray, start_yaw: float, space: ActionSpace,
                  success_distance: float = 0.2, lookahead: float = 0.6, max_steps: int | None = None) -> Rollout:
-    """Follow ``path`` (N, 2) from its first point with the discrete actions (carrot chasing).
+    """Roll the one expert (:class:`indoornav.nav.expert.PathExpert`) out along ``path`` (N, 2)
+    from its first point.
 
-    Turns in place toward the first leg, then alternates FORWARD and single turns whenever
-    the heading error to the carrot exceeds half a turn step. The carrot is the farthest of
-    a few path points ahead (up to ``lookahead``) seen along a segment with some spare
-    clearance; it depends on the position only, so turning never flips it. A FORWARD is
-    taken only when the motion is valid (every pose is valid); when blocked the expert turns
-    (one committed direction) until a valid FORWARD opens. STOP is issued within
-    ``success_distance`` of the goal (the path's last point).
+    The expert turns in place toward the first leg, then takes FORWARD or one turn per step
+    toward a carrot ``lookahead`` ahead on the plan (seen with spare clearance), choosing
+    among the headings reachable by whole turns the one nearest the carrot whose FORWARD is
+    valid (every pose is valid, no left-right dithering). STOP within ``success_distance`` of
+    the goal (the path's last point). DAgger's labels and the evaluation's expert are the same
+    controller, so relabelling these poses gives these actions.
     """
-    path = resample_polyline(path, 0.05)
+    from .nav.expert import PathExpert
+
+    path = np.asarray(path, np.float64).reshape(-1, 2)
     goal = path[-1]
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
-    total = float(s[-1])
+    expert = PathExpert(cmap, goal, space, success_distance, lookahead, path=path)
     if max_steps is None:
-        max_steps = int(4 * total / space.forward_step + 4 * math.ceil(2 * math.pi / space.turn_angle)) + 50
+        max_steps = int(4 * expert.total / space.forward_step + 4 * math.ceil(2 * math.pi / space.turn_angle)) + 50
     x, y, yaw = float(path[0, 0]), float(path[0, 1]), float(wrap_angle(start_yaw))
     poses, actions = [], []
-    k = 0
-    stop_r = success_distance - 1e-3
-    pad = _sight_pad(cmap, space)
-    las = [lookahead * f for f in (1.0, 0.75, 0.5)]
     status = "rollout_failed"
-    blocked = 0  # committed turn direction while blocked (0 = not blocked)
     for _ in range(max_steps):
         poses.append((x, y, yaw))
-        dg = math.hypot(goal[0] - x, goal[1] - y)
-        if dg <= stop_r:
-            actions.append(STOP)
+        action = expert.act(x, y, yaw)
+        actions.append(action)
+        if action == STOP:
             status = "ok"
             break
-        # progress: nearest path point ahead within a window (keeps progress monotone)
-        hi = int(np.searchsorted(s, s[k] + 2.0 * lookahead + space.forward_step, side="right"))
-        seg = path[k:max(hi, k + 1)]
-        k = k + int(np.argmin((seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2))
-        carrot = None
-        for la in las:
-            cand = goal if total - s[k] <= la else path[int(np.searchsorted(s, s[k] + la))]
-            if _segment_clear(cmap, (x, y), cand, pad) or (cand is goal and cmap.motion_valid((x, y), goal)):
-                carrot = cand
-                break
-        if carrot is None:
-            carrot = goal if total - s[k] <= space.forward_step else path[int(np.searchsorted(s, s[k] + space.forward_step))]
-        action, err = _decide(x, y, yaw, carrot, space)
-        nx, ny, _ = apply_action(x, y, yaw, MOVE_FORWARD, space)
-        fwd_ok = cmap.motion_valid((x, y), (nx, ny))
-        if blocked:
-            # committed: keep turning until a forward step is valid, then take it
-            if fwd_ok and abs(err) < 0.5 * math.pi:
-                action, blocked = MOVE_FORWARD, 0
-            else:
-                action = blocked
-        elif action == MOVE_FORWARD and not fwd_ok:
-            blocked = TURN_LEFT if err >= 0 else TURN_RIGHT
-            action = blocked
-        actions.append(action)
-        x, y, yaw = apply_action(x, y, yaw, action, space)
+        nx, ny, nyaw = apply_action(x, y, yaw, action, space)
+        if action == MOVE_FORWARD and not cmap.motion_valid((x, y), (nx, ny)):
+            break  # cannot happen: the expert only steps forward where the motion is valid
+        x, y, yaw = nx, ny, nyaw
     return Rollout(np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(actions, np.int8), status)
 
 
