@@ -453,13 +453,45 @@ def _save_torch_atomic(obj, path: Path) -> None:
             os.fsync(f.fileno())
 
 
-def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
+class CheckpointError(LearningError):
+    """A checkpoint this version cannot use (unreadable, foreign, or lacking keys); the message says which."""
+
+
+# What a policy checkpoint must hold (LearnedPolicy, DAgger), and what resuming from last.pt needs.
+CHECKPOINT_KEYS = ("model_config", "model_state", "metrics")
+RESUME_KEYS = ("ident", "model_state", "optimizer_state", "epoch", "metrics")
+
+
+def load_checkpoint(path: str | os.PathLike, map_location="cpu", required: Sequence[str] = CHECKPOINT_KEYS) -> dict:
+    """The checkpoint dict at ``path``; CheckpointError names the file and what is wrong when it
+    cannot be read, is not an indoornav checkpoint, or lacks one of the ``required`` keys."""
     import torch
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint missing (run the train rule first)")
-    return torch.load(path, map_location=map_location, weights_only=False)
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # torch raises many types for a damaged or foreign file
+        raise CheckpointError(f"{path}: unreadable checkpoint ({type(e).__name__}: {' '.join(str(e).split())}); delete it and rerun "
+                              "the train rule") from None
+    if not isinstance(ck, dict):
+        raise CheckpointError(f"{path}: not an indoornav checkpoint (a {type(ck).__name__}, expected a dict with "
+                              f"{', '.join(required)}); delete it and rerun the train rule")
+    missing = [k for k in required if k not in ck]
+    if missing:
+        written = (ck.get("versions") or {}).get("indoornav", "an unknown version") if isinstance(
+            ck.get("versions"), dict) else "an unknown version"
+        raise CheckpointError(f"{path}: checkpoint lacks {', '.join(missing)} (written by indoornav {written}; this "
+                              "version needs them); delete it and rerun the train rule to retrain")
+    return ck
+
+
+def _set_aside(path: Path, why: str) -> None:
+    """Move an unusable last.pt out of the way (kept for inspection) so training starts again."""
+    dest = path.with_name(path.name + ".unusable")
+    os.replace(path, dest)
+    log.warning("%s: %s; set aside as %s, training from scratch", path, why, dest.name)
 
 
 def _run_epoch(model, data, idx, mcfg, aw, bw, device, batch_size, optimizer=None, gen=None):
@@ -567,16 +599,24 @@ def train_policy(
     last = out_dir / "last.pt"
     if last.is_file():
         try:
-            ck = load_checkpoint(last, map_location=device)
-        except Exception as e:  # a corrupt file cannot come from atomic writes, but be safe
-            log.warning("%s: unreadable (%s); training from scratch", last, e)
+            ck = load_checkpoint(last, map_location=device, required=RESUME_KEYS)
+        except CheckpointError as e:  # another format or version: it would block every rerun
+            _set_aside(last, str(e).split(": ", 1)[-1].split(";")[0])
             ck = None
         if ck is not None and ck.get("ident") == _jsonable(ident):
-            model.load_state_dict(ck["model_state"])
-            opt.load_state_dict(ck["optimizer_state"])
-            history = list(ck["metrics"])
-            start = int(ck["epoch"]) + 1
-            log.info("resuming from %s after epoch %d", last, start - 1)
+            fresh_model = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            fresh_opt = opt.state_dict()
+            try:
+                model.load_state_dict(ck["model_state"])
+                opt.load_state_dict(ck["optimizer_state"])
+                history = list(ck["metrics"])
+                start = int(ck["epoch"]) + 1
+                log.info("resuming from %s after epoch %d", last, start - 1)
+            except (RuntimeError, ValueError, TypeError, KeyError) as e:
+                model.load_state_dict(fresh_model)
+                opt.load_state_dict(fresh_opt)
+                history, start = [], 0
+                _set_aside(last, f"its state does not fit this model ({type(e).__name__}: {str(e)[:200]})")
         elif ck is not None:
             log.info("%s belongs to another config/dataset; training from scratch", last)
     for epoch in range(start, epochs):

@@ -1,0 +1,65 @@
+"""Checkpoints across versions (issue 15): an unreadable or foreign last.pt is set aside with a
+warning and training starts again; a checkpoint without the keys this version needs names them."""
+
+import logging
+
+import pytest
+
+from indoornav.learning import CheckpointError, LearnedPolicy, load_checkpoint, load_frames, train_policy
+from test_learning import FAST, TINY, make_shard
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    shard = make_shard(tmp_path_factory.mktemp("ck_renders"), n_paths=3, steps=6)
+    return load_frames([shard], ["depth"])
+
+
+def _foreign(path, kind):
+    import torch
+
+    if kind == "garbage":
+        path.write_bytes(b"\x89PNG not a checkpoint \x00\x01")
+    elif kind == "list":
+        torch.save([1, 2, 3], path)
+    elif kind == "old-format":  # a dict of another layout (e.g. a bare state dict)
+        torch.save({"state_dict": {"w": torch.zeros(2)}, "epoch": 1}, path)
+
+
+@pytest.mark.parametrize("kind", ["garbage", "list", "old-format"])
+def test_foreign_last_pt_is_set_aside_and_training_starts_again(data, tmp_path, caplog, kind):
+    lcfg = dict(FAST, epochs=2)
+    ref = train_policy(data, tmp_path / "ref", TINY, lcfg, seed=3)
+    d = tmp_path / "run"
+    d.mkdir()
+    _foreign(d / "last.pt", kind)
+    with caplog.at_level(logging.WARNING, logger="indoornav.learning"):
+        ck = train_policy(data, d, TINY, lcfg, seed=3)
+    assert (d / "last.pt.unusable").is_file()
+    assert any("set aside as last.pt.unusable, training from scratch" in r.getMessage() for r in caplog.records)
+    assert ck["metrics"] == ref["metrics"]  # a clean run, as if the file had never been there
+    assert load_checkpoint(d / "last.pt")["epoch"] == 1
+
+
+def test_unreadable_checkpoint_names_the_file(tmp_path):
+    p = tmp_path / "checkpoint.pt"
+    _foreign(p, "garbage")
+    with pytest.raises(CheckpointError, match=r"checkpoint.pt: unreadable checkpoint .*delete it and rerun"):
+        load_checkpoint(p)
+    _foreign(p, "list")
+    with pytest.raises(CheckpointError, match=r"checkpoint.pt: not an indoornav checkpoint \(a list"):
+        load_checkpoint(p)
+
+
+def test_checkpoint_without_required_keys_names_them(data, tmp_path):
+    import torch
+
+    ck = train_policy(data, tmp_path, TINY, dict(FAST, epochs=1), seed=3)
+    old = {k: v for k, v in ck.items() if k not in ("model_config", "optimizer_state")}
+    old["versions"] = {"indoornav": "0.0.9"}
+    p = tmp_path / "old.pt"
+    torch.save(old, p)
+    with pytest.raises(CheckpointError, match=r"old.pt: checkpoint lacks model_config \(written by indoornav 0.0.9"):
+        LearnedPolicy.from_checkpoint(p, "cpu")
+    with pytest.raises(CheckpointError, match=r"lacks optimizer_state"):
+        load_checkpoint(p, required=("model_state", "optimizer_state"))
