@@ -86,3 +86,89 @@ def test_points_on_the_upper_bound_get_a_cell_with_zero_margin():
     plan = FloorPlan(free=np.zeros((h, w), bool), resolution=0.05, origin=origin)
     r, c = plan.world_to_pixel(np.array([0.0, 1.0]), np.array([0.0, 0.5]))
     assert plan.in_bounds(r, c).all()
+
+
+# -- coverage-aware plans (real scans as they come) --------------------------------------
+
+SPARSE = {"width_range": [14.0, 16.0], "depth_range": [11.0, 13.0], "density": 400.0}
+
+
+def _robot_pieces(free, radius_cells=3, min_m2=0.5, res=0.05):
+    """Connected pieces of the space a robot of about radius_cells can stand in."""
+    import cv2
+
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_cells + 1,) * 2)
+    n, _, st, _ = cv2.connectedComponentsWithStats(cv2.erode(free.astype(np.uint8), k), connectivity=8)
+    return int((st[1:, cv2.CC_STAT_AREA] * res * res >= min_m2).sum())
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_sparse_occluded_scan_gives_the_true_free_space(tmp_path, seed):
+    """About 100 floor points per m^2 with scan shadows behind furniture (one scanner per room):
+    free-space IoU >= 0.9 against ground truth at the default 0.05 m and one connected free space."""
+    from indoornav.floorplan import free_space_iou
+    from indoornav.io import write_parquet_atomic
+    from indoornav.scenes.synthetic import SyntheticParams, generate_area, ground_truth_free, sparse_scan_points
+
+    area = generate_area(f"Area_{seed}", seed=seed, params=SyntheticParams.from_config(SPARSE))
+    t = sparse_scan_points(area, floor_density=100.0, seed=seed)
+    write_parquet_atomic(t, tmp_path / "points.parquet")
+    p = FloorPlanParams()
+    plan = build_floorplan(tmp_path / "points.parquet", None, p)
+    gt = ground_truth_free(area, plan.origin, plan.shape, plan.resolution, p.robot_height, p.floor_epsilon)
+    n_floor = int((t.column("cls").to_numpy() == 1).sum())
+    assert 80 <= n_floor / (gt.sum() * 0.05**2) <= 110  # floor points per m^2 of true free floor
+    iou = free_space_iou(plan.free, gt)
+    assert iou >= 0.9, iou
+    assert _robot_pieces(plan.free) == _robot_pieces(gt) == 1
+    assert not (plan.free & plan.unknown).any()
+    # The unknown outside the building stays unknown (205), not busy.
+    assert plan.unknown[0].all() and plan.unknown[:, -1].all()
+    # Low coverage is said, with the keys to change.
+    assert any("floor coverage is low" in w and "floorplan.resolution" in w and "floorplan.hole_size" in w
+               for w in plan.meta["warnings"])
+    # Without the coverage handling (the old rule: free only where a floor point is) the plan is speckle.
+    old = build_floorplan(tmp_path / "points.parquet", None, FloorPlanParams(hole_size=0, support_radius=0))
+    assert free_space_iou(old.free, gt) < 0.5
+    assert any("free space falls into" in w and "pieces" in w for w in old.meta["warnings"])
+
+
+def test_unknown_is_205_in_the_png_and_never_free(tmp_path):
+    from indoornav.io import read_png
+
+    plan = _plan()
+    unknown = np.zeros(plan.shape, bool)
+    unknown[30:, :] = True
+    plan.free[unknown] = False
+    plan.unknown = unknown
+    plan.save(tmp_path)
+    img = read_png(tmp_path / "floorplan.png")
+    assert set(np.unique(img)) == {0, 205, 255}
+    assert (img[unknown] == 205).all()
+    back = FloorPlan.load(tmp_path)
+    assert np.array_equal(back.free, plan.free) and np.array_equal(back.unknown, unknown)
+    assert np.array_equal(back.busy, ~plan.free & ~unknown)
+    x, y = back.pixel_to_world(np.array([10, 35, 2, 0]), np.array([20, 20, 2, 1000]))
+    assert list(back.cell_state(x, y)) == ["free", "unknown", "busy", "outside"]
+
+
+def test_holes_are_closed_within_the_floor_only():
+    """A shadow beside free floor is closed; a pocket enclosed by obstacles alone (inside a
+    bookcase) and a pocket wider than hole_size stay unknown; unknown touching the border stays."""
+    from indoornav.floorplan import supported_free_space
+
+    h, w = 120, 160
+    floor = np.zeros((h, w), bool)
+    floor[10:110, 10:150] = True
+    busy = np.zeros((h, w), bool)
+    busy[9, 9:151] = busy[110, 9:151] = busy[9:111, 9] = busy[9:111, 150] = True  # outer walls
+    floor[20:30, 20:40] = False  # a shadow 0.5 m wide beside free floor
+    floor[60:100, 60:110] = False  # an unscanned patch 2 m wide
+    floor[20:30, 100:120] = False
+    busy[19, 99:121] = busy[30, 99:121] = busy[19:31, 99] = busy[19:31, 120] = True  # a bookcase's sides
+    p = FloorPlanParams(hole_size=1.5)
+    free, unknown, _, stats = supported_free_space(floor, busy, p, support=0.0)
+    assert free[20:30, 20:40].all()
+    assert unknown[20:30, 100:120].all() and unknown[65:95, 65:105].all()
+    assert unknown[0].all() and not free[0].any()
+    assert stats["filled_cells"] == 200

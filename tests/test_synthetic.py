@@ -74,7 +74,14 @@ def test_floorplan_rooms_and_doors(small_area_files):
     for room in area.rooms:
         x0, y0, x1, y1 = room.rect
         xs, ys = np.meshgrid(np.linspace(x0 + 0.2, x1 - 0.2, 9), np.linspace(y0 + 0.2, y1 - 0.2, 9))
-        ids = plan.room_at(xs.ravel(), ys.ravel())
+        xs, ys = xs.ravel(), ys.ravel()
+        # Hallway floors overlap at junctions: samples within 0.25 m of another room are ambiguous.
+        near_other = np.zeros(len(xs), bool)
+        for o in area.rooms:
+            if o.name != room.name:
+                a0, b0, a1, b1 = o.rect
+                near_other |= (xs > a0 - 0.25) & (xs < a1 + 0.25) & (ys > b0 - 0.25) & (ys < b1 + 0.25)
+        ids = plan.room_at(xs[~near_other], ys[~near_other])
         ids = ids[ids > 0]
         assert len(ids) > 0
         names = {plan.room_names[int(i)] for i in ids}

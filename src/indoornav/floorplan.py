@@ -9,12 +9,29 @@ with x. Pixel ``(row, col)`` covers ``x in [ox + col*res, ox + (col+1)*res)`` an
 Building a plan from points (paper section 5.1, made robust): the floor height is the median
 z of the floor-class points; a cell is *busy* where at least ``min_points`` points of any class
 except the ignored ones (ceiling, floor, beam) lie between ``floor_z + floor_epsilon`` and
-``floor_z + robot_height``; *free* where it holds floor points and is not busy; cells with no
-floor point (unknown) count as busy.
+``floor_z + robot_height``; *free* where the floor is supported and the cell is not busy; the
+rest is *unknown* (no scan there: ROS's grey 205 in ``floorplan.png``,
+:attr:`FloorPlan.unknown`; never free).
+
+Supported floor, for real scans as they come (sparse, with scan shadows behind furniture):
+
+1. cells holding floor points, closed over the gaps between them (a morphological closing of
+   radius ``support_radius``; ``None`` = auto, 1.5 / sqrt(floor points per m^2), the spacing of
+   a sparse scan, at least half a cell); obstacle cells are closed the same way, so a sparse
+   wall whose faces miss a few cells still seals the room;
+2. unknown pockets enclosed within the floor region (not reaching the raster's border, touching
+   free cells on at least 10% of their boundary, and no wider than ``hole_size``: the diameter
+   of the largest disc that fits inside) are free: scan shadows behind furniture, gaps in a
+   sparse scan. Pockets enclosed by obstacles alone (the inside of a bookcase) stay unknown.
+
+A plan whose floor coverage is low (floor points in under half of the free cells) or whose
+free space falls into several pieces says so in a warning (logged, and in
+``meta["warnings"]``) that suggests a resolution and the hole size.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +45,7 @@ from .io import read_png, sha256_file, write_png_atomic, write_text_atomic
 
 FREE_VALUE = 255
 BUSY_VALUE = 0
+UNKNOWN_VALUE = 205  # ROS map_server's grey: p = 0.196, neither free nor occupied
 
 
 class FloorPlanError(ValueError):
@@ -43,6 +61,25 @@ class FloorPlan:
     doors: np.ndarray | None = None  # (H, W) bool
     room_names: dict[int, str] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    # (H, W) bool, True = unknown (no scan there; never free). None: every non-free cell is busy.
+    unknown: np.ndarray | None = None
+
+    @property
+    def busy(self) -> np.ndarray:
+        """(H, W) bool: known obstacle cells (neither free nor unknown)."""
+        return ~self.free if self.unknown is None else ~self.free & ~self.unknown
+
+    def cell_state(self, x, y) -> np.ndarray:
+        """'free', 'busy', 'unknown' or 'outside' (the map) at world points, for messages."""
+        row, col = self.world_to_pixel(x, y)
+        ok = self.in_bounds(row, col)
+        out = np.full(np.shape(row), "outside", dtype=object)
+        r, c = row[ok], col[ok]
+        st = np.where(self.free[r, c], "free", "busy").astype(object)
+        if self.unknown is not None:
+            st[self.unknown[r, c] & ~self.free[r, c]] = "unknown"
+        out[ok] = st
+        return out
 
     # -- geometry -------------------------------------------------------------------
     @property
@@ -115,6 +152,8 @@ class FloorPlan:
         d.mkdir(parents=True, exist_ok=True)
         paths = {"floorplan": d / "floorplan.png", "yaml": d / "floorplan.yaml"}
         img = np.where(self.free, FREE_VALUE, BUSY_VALUE).astype(np.uint8)
+        if self.unknown is not None:
+            img[self.unknown & ~self.free] = UNKNOWN_VALUE
         write_png_atomic(paths["floorplan"], img)
         if self.rooms is not None:
             paths["rooms"] = d / "rooms.png"
@@ -158,6 +197,8 @@ class FloorPlan:
         if not doc.get("negate", 0):
             occ = 1.0 - occ
         free = occ < float(doc.get("free_thresh", 0.196))
+        # map_server's trinary rule: occupied above occupied_thresh, unknown in between.
+        unknown = ~free & ~(occ > float(doc.get("occupied_thresh", 0.65)))
         ext = doc.get("indoornav") or {}
         rooms = doors = None
         if ext.get("rooms_image"):
@@ -177,6 +218,7 @@ class FloorPlan:
             doors=doors,
             room_names=names,
             meta=meta,
+            unknown=unknown if unknown.any() else None,
         )
 
 
@@ -194,6 +236,8 @@ class FloorPlanParams:
     margin: float = 0.5
     ignored_classes: tuple[str, ...] = DEFAULT_IGNORED_CLASSES
     max_cells: int = 200_000_000
+    hole_size: float = 1.5  # enclosed unknown pockets up to this width (m) become free; 0 = off
+    support_radius: float | str | None = None  # gaps between floor points closed (m); None/"auto"
 
     def validate(self, where: str = "floorplan") -> None:
         for key in ("resolution", "robot_height", "floor_epsilon"):
@@ -206,6 +250,11 @@ class FloorPlanParams:
             )
         if int(self.min_points) < 1:
             raise FloorPlanError(f"{where}.min_points = {self.min_points}: must be >= 1")
+        if not (isinstance(self.hole_size, (int, float)) and np.isfinite(self.hole_size) and self.hole_size >= 0):
+            raise FloorPlanError(f"{where}.hole_size = {self.hole_size!r}: must be a number of metres >= 0 (0 = off)")
+        r = self.support_radius
+        if not (r is None or r == "auto" or (isinstance(r, (int, float)) and np.isfinite(r) and r >= 0)):
+            raise FloorPlanError(f"{where}.support_radius = {r!r}: must be 'auto' or a number of metres >= 0")
         for c in self.ignored_classes:
             if c not in CLASS_ID:
                 raise FloorPlanError(f"{where}.ignored_classes: unknown class {c!r}; known: {', '.join(CLASSES)}")
@@ -311,9 +360,15 @@ def build_floorplan(
             key = idx[is_floor].astype(np.int64) * 65536 + b["room"][is_floor].astype(np.int64)
             u, c = np.unique(key, return_counts=True)
             room_pairs.append(np.stack([u, c], axis=1))
-    busy = busy_count >= params.min_points
-    free = (floor_count > 0) & ~busy
-    plan.free = free.reshape(h, w)
+    floor_any = (floor_count > 0).reshape(h, w)
+    support, per_cell = support_radius(params, floor_any, int(floor_count.sum()), with_density=True)
+    # A sparse scan holds fewer than min_points points per cell on any surface: ask for what
+    # a surface of that density gives (at least one point), not for what a dense scan gives.
+    min_points = int(max(1, min(int(params.min_points), int(per_cell))))
+    busy_raw = (busy_count >= min_points).reshape(h, w)
+    free, unknown, busy, stats = supported_free_space(floor_any, busy_raw, params, support)
+    plan.free = free
+    plan.unknown = unknown
 
     # Room per free cell: the room that owns most of its floor points.
     rooms = np.zeros(h * w, dtype=np.uint16)
@@ -329,8 +384,10 @@ def build_floorplan(
         first = np.ones(len(cell_o), bool)
         first[1:] = cell_o[1:] != cell_o[:-1]
         rooms[cell_o[first]] = room_o[first]
+    rooms = rooms.reshape(h, w)
     rooms[~free] = 0
-    plan.rooms = rooms.reshape(h, w)
+    rooms = _fill_rooms(rooms, free)
+    plan.rooms = rooms
     plan.doors = (door_count >= params.min_points).reshape(h, w)
 
     if rooms_csv is not None and Path(rooms_csv).is_file():
@@ -345,8 +402,180 @@ def build_floorplan(
         "source": points_path.name,
         "source_sha256": sha256_file(points_path),
         "n_points": int(pq.ParquetFile(points_path).metadata.num_rows),
+        "hole_size": float(params.hole_size),
+        "min_points_used": min_points,
+        **stats,
     }
+    warnings = coverage_warnings(plan, params, stats, where=f"{points_path.parent.name}: ")
+    if warnings:
+        plan.meta["warnings"] = warnings
+    for w_ in warnings:
+        logging.getLogger(__name__).warning("%s", w_)
     return plan
+
+
+def _disk(radius_cells: int) -> np.ndarray:
+    import cv2
+
+    k = 2 * int(radius_cells) + 1
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
+def _close(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Morphological closing with a disc (pixels outside the raster count as empty)."""
+    import cv2
+
+    if radius_cells <= 0 or not mask.any():
+        return mask.copy()
+    pad = int(radius_cells) + 1
+    m = np.pad(mask.astype(np.uint8), pad)
+    m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disk(radius_cells), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return m[pad:-pad, pad:-pad].astype(bool)
+
+
+def support_radius(params: FloorPlanParams, floor_any: np.ndarray, n_floor_points: int, with_density: bool = False):
+    """The gap between floor points that is closed (m): the configured one, or 1.5 x the mean
+    spacing of the floor points (measured over the 0.5 m cells that hold any), at least half a
+    cell. With ``with_density``: (radius, floor points per cell)."""
+    res = float(params.resolution)
+    r = params.support_radius
+    f = max(1, int(round(0.5 / res)))
+    h, w = floor_any.shape
+    hh, ww = -(-h // f) * f, -(-w // f) * f
+    big = np.zeros((hh, ww), bool)
+    big[:h, :w] = floor_any
+    coarse = big.reshape(hh // f, f, ww // f, f).any(axis=(1, 3))
+    area = coarse.sum() * (f * res) ** 2
+    density = n_floor_points / area if area > 0 and n_floor_points > 0 else 0.0
+    if r is not None and r != "auto":
+        out = float(r)
+    elif density <= 0:
+        out = 0.5 * res
+    else:
+        out = float(min(max(1.5 / np.sqrt(density), 0.5 * res), 0.5))
+    return (out, density * res * res) if with_density else out
+
+
+def supported_free_space(floor_any: np.ndarray, busy_raw: np.ndarray, params: FloorPlanParams, support: float):
+    """(free, unknown, busy, stats) from the cells holding floor points and the obstacle cells."""
+    import cv2
+
+    res = float(params.resolution)
+    k = int(round(support / res))
+    busy = _close(busy_raw, k) if k > 0 else busy_raw.copy()
+    floor = _close(floor_any, k) if k > 0 else floor_any.copy()
+    free = floor & ~busy
+    unknown = ~free & ~busy
+    n_filled = 0
+    if params.hole_size > 0 and unknown.any():
+        n, lab = cv2.connectedComponents(unknown.astype(np.uint8), connectivity=4)
+        border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+        # Inscribed radius of each pocket: the largest distance (cells) to a known cell.
+        dist = cv2.distanceTransform(np.pad(unknown.astype(np.uint8), 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
+        width = np.zeros(n)
+        np.maximum.at(width, lab.ravel(), dist.ravel())
+        width = 2.0 * width * res
+        # Boundary of each pocket: known cells 4-adjacent to it, free or busy.
+        nf = np.zeros(n)
+        nb = np.zeros(n)
+        full = slice(None)
+        for a, b in (((slice(1, None), full), (slice(None, -1), full)),
+                     ((slice(None, -1), full), (slice(1, None), full)),
+                     ((full, slice(1, None)), (full, slice(None, -1))),
+                     ((full, slice(None, -1)), (full, slice(1, None)))):
+            u = unknown[a]
+            la = lab[a][u]
+            nf += np.bincount(la, weights=free[b][u], minlength=n)
+            nb += np.bincount(la, weights=busy[b][u], minlength=n)
+        fill = (width <= params.hole_size) & (nf >= 0.1 * np.maximum(nf + nb, 1)) & (nf > 0)
+        fill[0] = False
+        fill[border] = False
+        if fill.any():
+            add = fill[lab] & unknown
+            n_filled = int(add.sum())
+            free |= add
+            unknown &= ~add
+    n_free = int(free.sum())
+    # Coverage: the share of the floor region (the floor closed over 0.5 m gaps) holding a floor point.
+    region = _close(floor_any, max(k, int(round(0.25 / res)))) & ~busy
+    n_region = int(region.sum())
+    stats = {
+        "support_radius": round(float(support), 6),
+        "coverage": round(float((floor_any & region).sum() / n_region), 6) if n_region else 0.0,
+        "free_cells": n_free,
+        "unknown_cells": int(unknown.sum()),
+        "filled_cells": n_filled,
+    }
+    stats.update(free_pieces(free, res))
+    return free, unknown, busy, stats
+
+
+def free_pieces(free: np.ndarray, resolution: float, min_area_m2: float = 1.0) -> dict[str, Any]:
+    """Connected pieces (8-connected) of free space of at least ``min_area_m2``: count, largest share."""
+    import cv2
+
+    if not free.any():
+        return {"free_pieces": 0, "free_pieces_1m2": 0, "largest_piece_share": 0.0}
+    n, lab, st, _ = cv2.connectedComponentsWithStats(free.astype(np.uint8), connectivity=8)
+    areas = st[1:, cv2.CC_STAT_AREA] * resolution**2
+    return {
+        "free_pieces": int(n - 1),
+        "free_pieces_1m2": int((areas >= min_area_m2).sum()),
+        "largest_piece_share": round(float(areas.max() / areas.sum()), 6),
+    }
+
+
+def _suggest_resolution(plan: FloorPlan, stats: dict) -> float:
+    """A resolution at which most cells would hold a floor point (>= 2 expected per cell)."""
+    res = float(plan.resolution)
+    cov = max(float(stats.get("coverage", 1.0)), 1e-3)
+    # coverage ~ 1 - exp(-points per cell): points per cell now, then the side for 2 per cell.
+    lam_cell = -np.log(max(1.0 - min(cov, 0.999), 1e-6))
+    side = res * np.sqrt(2.0 / max(lam_cell, 1e-6))
+    return float(min(1.0, max(res * 2, np.ceil(side / 0.05) * 0.05)))
+
+
+def coverage_warnings(plan: FloorPlan, params: FloorPlanParams, stats: dict, where: str = "") -> list[str]:
+    """Warnings for a plan built from a sparse or partial scan, each with the key to change."""
+    out = []
+    res = float(plan.resolution)
+    if stats["free_cells"] and stats["coverage"] < 0.5:
+        out.append(
+            f"{where}floor coverage is low: only {stats['coverage']:.0%} of the floor cells hold a floor point at "
+            f"floorplan.resolution = {res} m; free space is the floor closed over gaps up to "
+            f"{2 * stats['support_radius']:.2f} m (floorplan.support_radius) and enclosed holes up to "
+            f"floorplan.hole_size = {params.hole_size} m. If the plan looks speckled or sealed, use a coarser "
+            f"floorplan.resolution (e.g. {_suggest_resolution(plan, stats):.2f}) or raise floorplan.hole_size"
+        )
+    if stats["free_pieces"] >= 2 and stats["largest_piece_share"] < 0.9:
+        out.append(
+            f"{where}free space falls into {stats['free_pieces']} pieces ({stats['free_pieces_1m2']} of at least "
+            f"1 m^2; the largest holds {stats['largest_piece_share']:.0%} of it): rooms may be sealed by gaps in the "
+            f"scan, furniture or closed doors; "
+            f"raise floorplan.hole_size (now {params.hole_size} m) or floorplan.support_radius, or use a coarser "
+            f"floorplan.resolution (e.g. {_suggest_resolution(plan, stats):.2f})"
+        )
+    if stats["unknown_cells"] and stats["free_cells"] == 0:
+        out.append(f"{where}no free cell: the whole plan is busy or unknown (205)")
+    return out
+
+
+def _fill_rooms(rooms: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Free cells without a room (no floor point of their own) take the room of the nearest
+    cell that has one."""
+    import cv2
+
+    need = free & (rooms == 0)
+    if not need.any() or not (rooms > 0).any():
+        return rooms
+    src = np.where(rooms > 0, 0, 1).astype(np.uint8)
+    _, labels = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    # Labels number the zero pixels (the labelled cells) in row-major order, from 1.
+    seeds = np.flatnonzero(src.ravel() == 0)
+    out = rooms.copy()
+    idx = labels[need].astype(np.int64) - 1
+    out[need] = rooms.ravel()[seeds[idx]]
+    return out
 
 
 def free_space_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -378,6 +607,8 @@ def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | No
     h, w = plan.shape
     img = np.zeros((h, w, 3), np.uint8)
     img[plan.free] = (255, 255, 255)
+    if plan.unknown is not None:
+        img[plan.unknown & ~plan.free] = (128, 128, 128)  # darker than any room tint (>= 180)
     if plan.rooms is not None:
         pal = _room_palette(int(plan.rooms.max()))
         tint = pal[plan.rooms]

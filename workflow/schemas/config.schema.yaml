@@ -101,6 +101,11 @@ properties:
         default: [ceiling, floor, beam]
         description: Classes that never make a cell busy.
       max_cells: {type: integer, minimum: 1, default: 200000000, description: Largest raster allowed (checked before allocating).}
+      hole_size: {type: number, minimum: 0, default: 1.5, description: "Unknown pockets enclosed within the floor (scan shadows, gaps of a sparse scan) up to this width (m) are free; 0 = off."}
+      support_radius:
+        oneOf: [{type: number, minimum: 0}, {type: string, enum: [auto]}]
+        default: auto
+        description: "Gaps between floor points (and between obstacle points) closed (m); auto = 1.5 / sqrt(floor points per m^2), at least half a cell."
       preview_scale: {type: integer, minimum: 1, default: 2, description: Pixels per cell in preview.png.}
   actions:
     type: object

@@ -166,6 +166,7 @@ def load_ros_map(yaml_path: str | os.PathLike) -> FloorPlan:
         doors=np.zeros((h, w), bool),
         room_names={},
         meta=meta,
+        unknown=(~free & ~occupied) if mode == "trinary" and (~free & ~occupied).any() else None,
     )
 
 

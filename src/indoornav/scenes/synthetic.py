@@ -1131,3 +1131,76 @@ def check_floorplan(floorplan_yaml, truth_json, out_json) -> dict[str, Any]:
     }
     write_json_atomic(out_json, res)
     return res
+
+
+# ----------------------------------------------------------------------------------------
+# Sparse, occluded scans (real scans as they come), for tests and benchmarks
+# ----------------------------------------------------------------------------------------
+
+
+def _segment_hits_box(p0: np.ndarray, p1: np.ndarray, lo, hi) -> np.ndarray:
+    """Segments p0[i] -> p1 (one point) that pass through the open box (lo, hi): slab test."""
+    d = p1[None, :] - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (np.asarray(lo)[None, :] - p0) / d
+        t1 = (np.asarray(hi)[None, :] - p0) / d
+    tmin = np.where(np.isnan(t0), -np.inf, np.minimum(t0, t1))
+    tmax = np.where(np.isnan(t1), np.inf, np.maximum(t0, t1))
+    # A zero direction component outside the slab never enters it.
+    inside = (p0 > np.asarray(lo)[None, :]) & (p0 < np.asarray(hi)[None, :])
+    tmin = np.where((d == 0) & ~inside, np.inf, tmin)
+    enter = np.clip(tmin.max(axis=1), 0.0, None)
+    leave = np.minimum(tmax.min(axis=1), 1.0)
+    return enter < leave - 1e-9
+
+
+def sparse_scan_points(
+    area: SyntheticArea,
+    floor_density: float = 100.0,
+    scanner_height: float = 1.4,
+    seed: int = 0,
+):
+    """The area as a sparse, occluded scan: a points.parquet table (x, y, z, r, g, b, cls, instance, room).
+
+    Points are sampled at ``area.params.density`` and kept at random down to ``floor_density``
+    points per m^2 (every class alike). One scanner stands at each room's centre, at
+    ``scanner_height`` above the floor: a floor point whose line of sight to its room's scanner
+    passes through any object of that room (tables, chairs, bookcases, ...) is in the scan
+    shadow and removed, as on a real single-station scan.
+    """
+    import pyarrow as pa
+
+    from ..classes import room_ids
+
+    rng = np.random.default_rng(derive_seed(seed, "sparse_scan", area.name))
+    keep_p = min(1.0, floor_density / area.params.density)
+    ids = room_ids(area.room_names())
+    cols = {k: [] for k in ("x", "y", "z", "r", "g", "b", "cls", "instance", "room")}
+    inst = 0
+    for room in area.rooms:
+        x0, y0, x1, y1 = room.rect
+        scanner = np.array([(x0 + x1) / 2, (y0 + y1) / 2, area.floor_z + scanner_height])
+        blockers = [b for b in area.boxes if b.room == room.name and b.cls not in ("floor", "ceiling", "wall", "beam")
+                    and b.lo[2] < scanner[2] and not (np.all(scanner > b.lo) and np.all(scanner < b.hi))]
+        objs = sample_room_points(area, room.name, seed)
+        for key in sorted(objs):
+            cls_name = key.rsplit("_", 1)[0]
+            xyz = np.concatenate([c[0] for c in objs[key]])
+            rgb = np.concatenate([c[1] for c in objs[key]])
+            sel = rng.random(len(xyz)) < keep_p
+            xyz, rgb = xyz[sel], rgb[sel]
+            if cls_name == "floor" and blockers and len(xyz):
+                hidden = np.zeros(len(xyz), bool)
+                for b in blockers:
+                    hidden |= _segment_hits_box(xyz, scanner, b.lo, b.hi)
+                xyz, rgb = xyz[~hidden], rgb[~hidden]
+            inst += 1
+            n = len(xyz)
+            for j, k in enumerate("xyz"):
+                cols[k].append(xyz[:, j].astype(np.float32))
+            for j, k in enumerate("rgb"):
+                cols[k].append(rgb[:, j].astype(np.uint8))
+            cols["cls"].append(np.full(n, CLASS_ID[cls_name], np.uint8))
+            cols["instance"].append(np.full(n, inst, np.int32))
+            cols["room"].append(np.full(n, ids[room.name], np.int32))
+    return pa.table({k: np.concatenate(v) for k, v in cols.items()})
