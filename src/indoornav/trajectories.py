@@ -625,14 +625,6 @@ def generate_shard(plan_dir: str | os.PathLike, out_steps: str | os.PathLike, ar
     return summary
 
 
-def shard_outputs(steps_path: str | os.PathLike) -> dict[str, Path]:
-    """The four files of a shard given its steps file."""
-    p = Path(steps_path)
-    base = p.with_name(p.name[: -len(".parquet")])
-    return {"steps": p, "paths": Path(f"{base}.paths.parquet"), "dense": Path(f"{base}.dense.parquet"),
-            "timings": Path(f"{base}.timings.parquet")}
-
-
 def write_preview(plan_dir: str | os.PathLike, dense_files, out_png: str | os.PathLike, n_paths: int = 6) -> None:
     """preview.png: the floor plan with the first ``n_paths`` ok paths of the shards drawn."""
     import pyarrow.parquet as pq

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 SOURCES = ("synthetic", "s3dis", "stanford2d3ds", "rosmap", "unlabelled")
-IMPORTED = ("stanford2d3ds", "rosmap", "unlabelled")
 
 
 class SourceError(ValueError):
