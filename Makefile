@@ -9,7 +9,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.indoornav-installed
 CORES  ?= 2
 
-.PHONY: run test setup system-deps lint clean-results
+.PHONY: run test setup system-deps lint lock clean-results
 
 run: setup
 	$(BIN)/snakemake --cores $(CORES) --profile workflow/profiles/default
@@ -18,8 +18,15 @@ test: setup
 	$(BIN)/python -m pytest -ra $(PYTEST_ARGS)
 
 lint: setup
+	$(BIN)/ruff check .
 	$(BIN)/snakemake --lint
 	$(BIN)/snakefmt --check Snakefile workflow/rules
+
+# Rewrite constraints.txt from the venv (after an upgrade that the tests passed with).
+lock:
+	{ sed -n '1,/^[^#]/{/^#/p}' constraints.txt; $(BIN)/python -m pip freeze --exclude-editable \
+	  | sed -E 's/^torch==([0-9.]+)\+cpu$$/torch==\1/'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 setup: system-deps $(STAMP)
 
@@ -29,12 +36,13 @@ system-deps:
 	  echo "installing libusb-1.0-0 (needed by open3d)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; }
 
-$(STAMP): pyproject.toml
+# pyproject.toml has compatible ranges; constraints.txt the exact versions installed here.
+$(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch is pinned (CPU build from the local wheel); plain `torch` would pull CUDA.
-	$(BIN)/python -m pip install -q 'torch==2.13.0'
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -c constraints.txt 'torch==2.13.0'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
 clean-results:

@@ -2,6 +2,9 @@
 and the fix, and the config files as the CLI reads them (merged like Snakemake does)."""
 
 import copy
+import re
+import tomllib
+from pathlib import Path
 
 import pytest
 import yaml
@@ -98,3 +101,28 @@ def test_files_merge_over_defaults(tmp_path):
     u.write_text("robot: {radius: 0.25\n")
     with pytest.raises(ConfigError, match=r"user.yaml line 2: not valid YAML"):
         load_config_files([u], defaults=d)
+
+
+def test_schema_ships_inside_the_package(repo_root):
+    import indoornav.config as c
+
+    pkg = Path(c.__file__).resolve().parent / "schemas" / "config.schema.yaml"
+    assert pkg.is_file() and c.SCHEMA_PATH == pkg
+    assert pkg.read_bytes() == (repo_root / "workflow" / "schemas" / "config.schema.yaml").read_bytes()
+    meta = tomllib.loads((repo_root / "pyproject.toml").read_text())
+    assert "schemas/*.yaml" in meta["tool"]["setuptools"]["package-data"]["indoornav"]
+
+
+def test_ranges_in_pyproject_exact_versions_in_constraints(repo_root):
+    """pip install . into a lab's environment keeps its torch; make setup installs the tested versions."""
+    meta = tomllib.loads((repo_root / "pyproject.toml").read_text())
+    reqs = meta["project"]["dependencies"] + [r for extra in meta["project"]["optional-dependencies"].values()
+                                               for r in extra]
+    assert not [r for r in reqs if "==" in r], reqs
+    pins = dict(line.split("==", 1) for line in (repo_root / "constraints.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    assert pins["torch"] == "2.13.0"
+    names = {re.split(r"[<>=!~ \[]", r, maxsplit=1)[0].lower() for r in reqs}
+    assert names <= {n.lower() for n in pins}, names - {n.lower() for n in pins}
+    make = (repo_root / "Makefile").read_text()
+    assert make.count("-c constraints.txt") == 2
