@@ -113,3 +113,67 @@ def test_goal_outside_the_map(plan_dir):
     assert res.returncode != 0
     err = (res.stderr + res.stdout).lower()
     assert "--goal" in err and "outside" in err and "nearest valid" in err
+
+
+# -- clear errors before damage (issue 14) -------------------------------------------------
+
+
+def test_comma_decimals_are_refused_not_read_as_columns(tmp_path):
+    from indoornav.scenes.unlabelled import UnlabelledError, read_scan
+
+    p = tmp_path / "scan.xyz"
+    p.write_text("2,5478 0,8094 0,0000\n2,6012 0,8100 0,0010\n" * 100)
+    with pytest.raises(UnlabelledError, match=r"scan.xyz: line 1 '2,5478 0,8094 0,0000' uses decimal commas.*sed"):
+        read_scan(p)
+    # A comma-separated file is still CSV.
+    q = tmp_path / "scan.csv"
+    q.write_text("2.5,0.8,0.0\n2.6,0.8,0.1\n" * 100)
+    assert read_scan(q).xyz.shape == (200, 3)
+
+
+def _nan_mesh(path, faces=True):
+    import open3d as o3d
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, np.nan]], float)
+    if faces:
+        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(np.array([[0, 1, 2], [1, 3, 2]])))
+        o3d.io.write_triangle_mesh(str(path), m)
+    else:
+        o3d.io.write_point_cloud(str(path), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.tile(v, (40, 1)))))
+
+
+@pytest.mark.parametrize("name,faces,what", [("mesh.ply", True, "vertex 3"), ("cloud.ply", False, "point 3"),
+                                             ("cloud.pcd", False, "point 3")])
+def test_nan_vertices_and_points_are_an_error_naming_them(tmp_path, name, faces, what):
+    from indoornav.scenes.unlabelled import UnlabelledError, read_scan
+
+    _nan_mesh(tmp_path / name, faces)
+    with pytest.raises(UnlabelledError, match=rf"{name}: {what} .*NaN or infinite.*Remove them"):
+        read_scan(tmp_path / name)
+
+
+def test_nan_vertex_in_an_obj_names_the_line(tmp_path):
+    from indoornav.scenes.stanford2d3ds import ObjError, parse_obj
+
+    p = tmp_path / "semantic.obj"
+    p.write_text("mtllib semantic.mtl\nv 0 0 0\nv 1 0 0\nv 0 nan 0\nusemtl wall_1_office_1_1\nf 1 2 3\n")
+    with pytest.raises(ObjError, match=r"semantic.obj:4: vertex 3 is \[0.0, nan, 0.0\]; expected finite"):
+        parse_obj(p)
+
+
+def test_mesh_sampling_that_would_not_fit_in_memory_is_refused_first(tmp_path):
+    """A 2 km x 2 km mesh at 2500 points per m^2 (1e10 points, ~600 GiB) stops before allocating,
+    naming the per-area key and a density that fits."""
+    import open3d as o3d
+
+    from indoornav.scenes.sources import import_scene
+
+    v = np.array([[0, 0, 0], [2000, 0, 0], [0, 2000, 0], [2000, 2000, 0], [0, 0, 3], [2000, 0, 3]], float)
+    t = np.array([[0, 1, 2], [1, 3, 2], [0, 1, 5], [0, 5, 4]])
+    o3d.io.write_triangle_mesh(str(tmp_path / "big.ply"), o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(t)))
+    with pytest.raises(MemoryError, match=r"big.ply: scenes.per_area.Big.density = 2500 points per m\^2 over "
+                                          r"4,006,000 m\^2.*GiB to sample, above the .* GiB available; set "
+                                          r"scenes.per_area.Big.density to \d+ or less"):
+        import_scene("unlabelled", tmp_path / "big.ply", tmp_path / "scene", "Big", options={"density": 2500})
+    assert not (tmp_path / "scene" / "points.parquet").exists()

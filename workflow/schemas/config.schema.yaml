@@ -60,7 +60,7 @@ properties:
             source: {type: string, enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled]}
             root: {type: string, description: "s3dis: the folder holding the area; stanford2d3ds: the semantic.obj; rosmap: the map yaml; unlabelled: the scan file"}
             mesh_root: {type: [string, "null"]}
-            density: {type: number, exclusiveMinimum: 0, description: "stanford2d3ds / rosmap: points per m^2 sampled on the mesh"}
+            density: {type: number, exclusiveMinimum: 0, description: "stanford2d3ds / rosmap / unlabelled meshes: points per m^2 sampled on the mesh (the memory needed is estimated first)"}
             wall_height: {type: number, exclusiveMinimum: 0, description: "rosmap: height of the extruded walls and ceiling (m)"}
             reconstruct: {type: [string, "null"], enum: [poisson, ball_pivoting, null], description: "unlabelled point clouds: surface reconstruction for renders"}
             up: {type: string, description: "unlabelled: up axis, auto or one of x, y, z, -x, -y, -z"}

@@ -333,7 +333,7 @@ def convert_ros_map(
     out = {"free_cells": int(plan.free.sum()), "shape": list(plan.shape), "n_faces": int(mesh.n_faces)}
     if points_density:
         s = derive_seed(seed, Path(yaml_path).stem, "rosmap_points")
-        pts = sample_mesh_points(mesh, points_density, s)
+        pts = sample_mesh_points(mesh, points_density, s, where="scenes.per_area.<area>.density")
         write_points(pts, scene_dir / "points.parquet", seed=s, extra={"source": Path(yaml_path).name})
         out["n_points"] = int(pts.num_rows)
     if floorplan_dir is not None:

@@ -52,6 +52,13 @@ def import_scene(source: str, path, scene_dir, area: str, seed: int = 0, options
     into ``scene_dir/import/``; for ``rosmap`` the exact floor plan into ``scene_dir/import/floorplan``."""
     opts = dict(options or {})
     path = check_root(source, path, area)
+    try:
+        return _import_scene(source, path, scene_dir, area, seed, opts)
+    except MemoryError as e:
+        raise MemoryError(f"{path}: {str(e).replace('<area>', area)}") from None
+
+
+def _import_scene(source: str, path: Path, scene_dir, area: str, seed: int, opts: dict) -> dict:
     scene_dir = Path(scene_dir)
     imp = scene_dir / "import"
     # Convert in a temporary folder, then move into place: a failure leaves earlier files alone.
@@ -70,6 +77,8 @@ def import_scene(source: str, path, scene_dir, area: str, seed: int = 0, options
             from .unlabelled import unlabelled_to_scene
 
             kw = {k: opts[k] for k in ("up",) if k in opts}
+            if "density" in opts:
+                kw["mesh_density_per_m2"] = float(opts["density"])
             info = unlabelled_to_scene(path, tmp, reconstruct=opts.get("reconstruct"), seed=seed, **kw)
         scene_dir.mkdir(parents=True, exist_ok=True)
         if imp.exists():

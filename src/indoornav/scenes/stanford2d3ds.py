@@ -338,6 +338,14 @@ def parse_obj(path: str | os.PathLike, chunk_bytes: int = CHUNK_BYTES) -> ObjDat
         vi = np.flatnonzero(is_v)
         if len(vi):
             xyz, col = _vertices(path, _select_lines(data, off, b, starts, ends, vi), line0 + vi + 1)
+            bad_v = ~np.isfinite(xyz).all(axis=1)
+            if bad_v.any():
+                j = int(np.flatnonzero(bad_v)[0])
+                raise ObjError(
+                    f"{path}:{int(line0 + vi[j] + 1)}: vertex {nverts + j + 1} is {xyz[j].tolist()}; expected finite "
+                    f"coordinates ({int(bad_v.sum())} such vertices in this part of the file). Remove or repair them "
+                    "(and the faces that use them) before importing"
+                )
             V.append(xyz)
             C.append(col)
 
@@ -736,14 +744,56 @@ def face_areas(mesh: LabelledMesh) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
 
 
+BYTES_PER_SAMPLED_POINT = 64  # face index, xyz/rgb/labels columns, the concatenated copy, batch temporaries
+
+
+def available_memory() -> int:
+    """Bytes of memory available now (MemAvailable), else the physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40
+
+
+def check_sampling_memory(surface_m2: float, density_per_m2: float, where: str = "density",
+                          max_bytes: int | None = None) -> int:
+    """Raise a :class:`MemoryError` naming ``where`` before sampling that would not fit in memory
+    (80% of what is available); returns the estimated bytes."""
+    n = surface_m2 * density_per_m2
+    need = int(n * BYTES_PER_SAMPLED_POINT)
+    limit = int(0.8 * available_memory()) if max_bytes is None else int(max_bytes)
+    if need > limit:
+        fits = max(1.0, limit / BYTES_PER_SAMPLED_POINT / max(surface_m2, 1e-9))
+        raise MemoryError(
+            f"{where} = {density_per_m2:g} points per m^2 over {surface_m2:,.0f} m^2 of mesh surface is "
+            f"{n:,.0f} points, about {need / 2**30:.1f} GiB to sample, above the {limit / 2**30:.1f} GiB available; "
+            f"set {where} to {10 ** np.floor(np.log10(fits)) * np.floor(fits / 10 ** np.floor(np.log10(fits))):g} "
+            "or less (or crop the mesh to the building)"
+        )
+    return need
+
+
 def sample_mesh_points(
     mesh: LabelledMesh,
     density_per_m2: float,
     seed: int,
     exclude_classes: Sequence[str] = (),
     batch: int = 1_000_000,
+    where: str = "density",
+    max_bytes: int | None = None,
 ):
     """Points on the surface, ``density_per_m2`` per square metre on average, as a point table.
+
+    The memory the points need is estimated first (:func:`check_sampling_memory`): a mesh whose
+    sampling would not fit stops before anything is allocated, naming ``where`` (the config key
+    of the density) and a density that fits.
 
     Face counts are stratified (``floor(area * density + u)``, u uniform per face) so large
     faces get their share exactly; positions are uniform within each face. Labels (cls,
@@ -757,6 +807,7 @@ def sample_mesh_points(
         raise ValueError(f"density_per_m2 = {density_per_m2!r}: must be a positive number of points per square metre")
     rng = np.random.default_rng(seed)
     area = face_areas(mesh)
+    check_sampling_memory(float(area.sum()), density_per_m2, where=where, max_bytes=max_bytes)
     counts = np.floor(area * density_per_m2 + rng.random(len(area))).astype(np.int64)
     if exclude_classes:
         unknown = [c for c in exclude_classes if c not in CLASS_ID]
@@ -826,7 +877,7 @@ def mesh_to_scene(
     save_mesh(mesh, out_dir / "mesh.ply", out_dir / "mesh_labels.parquet")
     write_text_atomic(out_dir / "rooms.csv", rooms.to_csv(index=False))
     s = derive_seed(seed, area_name or Path(obj_path).parent.parent.name, "mesh_points")
-    pts = sample_mesh_points(mesh, density_per_m2, s)
+    pts = sample_mesh_points(mesh, density_per_m2, s, where="scenes.per_area.<area>.density")
     write_points(
         pts, out_dir / "points.parquet", seed=s, extra={"source": Path(obj_path).name, "density_per_m2": density_per_m2}
     )

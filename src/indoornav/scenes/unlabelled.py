@@ -80,6 +80,22 @@ def _ply_has_faces(path: Path) -> bool:
     return False
 
 
+_COMMA_DECIMAL = __import__("re").compile(rb"^[+-]?\d+,\d+$")
+
+
+def _check_comma_decimals(path: Path, lines: list[bytes]) -> None:
+    """'2,5478 0,8094 0,0000' (blank-separated numbers with decimal commas) is an error, not
+    extra columns; a comma-separated file without blanks is CSV."""
+    for i, ln in enumerate(lines[:50]):
+        fields = ln.replace(b"\t", b" ").split()
+        if len(fields) >= 3 and sum(bool(_COMMA_DECIMAL.match(f)) for f in fields[:3]) >= 2:
+            raise UnlabelledError(
+                f"{path}: line {i + 1} {ln[:80].decode(errors='replace')!r} uses decimal commas; expected "
+                "'x y z [r g b]' with decimal points. Convert the file first, e.g. sed 's/,/./g' (the fields are "
+                "separated by blanks, so no comma is a separator)"
+            )
+
+
 def _read_text_points(path: Path) -> Scan:
     import pyarrow as pa
     import pyarrow.csv as pcsv
@@ -90,6 +106,7 @@ def _read_text_points(path: Path) -> Scan:
     if not lines:
         raise UnlabelledError(f"{path}: empty point file; expected 'x y z [r g b]' per line")
     first = lines[0]
+    _check_comma_decimals(path, lines)
     delim = "," if b"," in first else " "
     skip = 0
     try:
@@ -126,8 +143,27 @@ def _read_text_points(path: Path) -> Scan:
     return Scan(arr[:, :3].copy(), rgb, None, path.name)
 
 
+def _check_finite(scan: Scan, path: Path) -> Scan:
+    """Non-finite coordinates are an error naming the vertex / point (before they overflow later)."""
+    bad = ~np.isfinite(scan.xyz).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        what = "vertex" if scan.triangles is not None else "point"
+        raise UnlabelledError(
+            f"{path}: {what} {i} (0-based, in file order) is {scan.xyz[i].tolist()}: {int(bad.sum())} {what}(s) with "
+            f"NaN or infinite coordinates; expected finite metres. Remove them before importing (e.g. open3d's "
+            "remove_non_finite_points() for a point cloud; for a mesh, also the faces that use them)"
+        )
+    return scan
+
+
 def read_scan(path: str | os.PathLike) -> Scan:
     """Points (and triangles, for a mesh) of a PLY / PCD / OBJ / xyz-text scan, in its own frame."""
+    path = Path(path)
+    return _check_finite(_read_scan(path), path)
+
+
+def _read_scan(path: Path) -> Scan:
     import open3d as o3d
 
     path = Path(path)
@@ -152,7 +188,7 @@ def read_scan(path: str | os.PathLike) -> Scan:
         )
         return Scan(v, rgb, np.asarray(m.triangles, np.int64), path.name)
     if suf in (".ply", ".pcd"):
-        pc = o3d.io.read_point_cloud(str(path))
+        pc = o3d.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
         v = np.asarray(pc.points, np.float64)
         if len(v) == 0:
             raise UnlabelledError(f"{path}: no points read (is it a valid {suf[1:].upper()} file?)")
@@ -438,7 +474,7 @@ def load_unlabelled(
             np.zeros(len(scan.triangles)),
             np.zeros(len(scan.triangles)),
         )
-        pts = sample_mesh_points(src, mesh_density_per_m2, seed)
+        pts = sample_mesh_points(src, mesh_density_per_m2, seed, where="scenes.per_area.<area>.density")
         xyz = np.stack([pts.column(k).to_numpy().astype(np.float64) for k in "xyz"], axis=1)
         rgb = np.stack([pts.column(k).to_numpy() for k in "rgb"], axis=1) if scan.rgb is not None else None
     else:
