@@ -1,14 +1,19 @@
-"""Rendering throughput: the whole path (rays, cast, shade, PNG encode, atomic write) against
-the bare Embree ``cast_rays`` of the same rays, in the same process; Blender beside it when a
-``bpy`` venv exists (see bench/blender_render.py).
+"""Rendering throughput: the whole path of ``render_shard`` (frame selection, rays, cast, shade,
+compress, write the shard container and frames.parquet atomically) against the bare Embree
+``cast_rays`` of the same rays, in the same process, on the default mesh (synthetic Area_1) and
+on the same mesh subdivided to 1-2 million triangles; Blender beside it when a ``bpy`` venv
+exists (see bench/blender_render.py).
 
-    .venv/bin/python bench/render.py                      # synthetic Area_1 (seed 42), 128 frames
-    .venv/bin/python bench/render.py --frames 256 --sizes 128 256 --threads 1 2
+    .venv/bin/python bench/render.py                      # both meshes, 64^2 and 128^2, 1 and 2 threads
+    .venv/bin/python bench/render.py --meshes default --frames 256 --sizes 128 256
     .venv/bin/python bench/render.py --mesh results/scenes/Area_1 --floorplan results/floorplans/Area_1
 
-Prints one line per (size, nthreads): frames/s of the bare cast and of the whole path, the
-whole path per core, and their ratio (goal >= 0.5); writes the numbers to --json.
-``nthreads`` is Embree's thread count and the number of PNG writer threads.
+Prints one line per (mesh, size, nthreads): frames/s of the bare cast, of rays+cast+shade and of
+the whole path (from the first ray to the container renamed into place), whole/cast (goal >= 0.8)
+and the job's setup beside it (mesh hash, frame selection, Embree scene, frames.parquet), then the container's bytes per frame beside PNG's
+(level 1, encoded in memory only); writes the numbers to --json. ``nthreads`` is Embree's thread
+count; the writer compresses on one thread beside it. The load average is printed: the machine
+is shared, so compare only numbers of one run.
 """
 
 from __future__ import annotations
@@ -44,6 +49,42 @@ def synthetic_scene(seed: int, area: str):
     mesh, _ = area_mesh(a)
     rects = [r.rect for r in a.rooms]
     return mesh, a.floor_z, rects
+
+
+def subdivide(mesh, times: int):
+    """Each triangle split into 4 at its edge midpoints, ``times`` times (labels kept, colours
+    averaged): the same geometry with 4^times as many triangles."""
+    from indoornav.mesh import LabelledMesh
+
+    for _ in range(times):
+        v = mesh.vertices.astype(np.float64)[mesh.triangles]  # (M, 3, 3)
+        c = mesh.vertex_colors.astype(np.float64)[mesh.triangles]
+        mv = (v + np.roll(v, -1, axis=1)) / 2  # midpoints ab, bc, ca
+        mc = (c + np.roll(c, -1, axis=1)) / 2
+        verts = np.concatenate([v, mv], axis=1).reshape(-1, 3)  # 6 per face: a b c ab bc ca
+        cols = np.concatenate([c, mc], axis=1).reshape(-1, 3)
+        base = (np.arange(len(v)) * 6)[:, None, None]
+        local = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
+        tris = (base + local[None]).reshape(-1, 3)
+        rep = lambda a: np.repeat(a, 4)  # noqa: E731
+        mesh = LabelledMesh(verts.astype(np.float32), tris.astype(np.int32), np.rint(cols).astype(np.uint8),
+                            rep(mesh.face_cls), rep(mesh.face_instance), rep(mesh.face_room))
+    return mesh
+
+
+def png_bytes_per_frame(views: dict, level: int = 1) -> float:
+    import cv2
+
+    from indoornav.rendering import encode_for_png
+
+    tot = 0
+    n = len(next(iter(views.values())))
+    for m, a in views.items():
+        enc = encode_for_png(m, a)
+        for im in enc:
+            im = im[:, :, ::-1] if im.ndim == 3 else im
+            tot += len(cv2.imencode(".png", np.ascontiguousarray(im), [cv2.IMWRITE_PNG_COMPRESSION, level])[1])
+    return tot / n
 
 
 def sample_poses(n: int, seed: int, rects=None, plan: FloorPlan | None = None) -> np.ndarray:
@@ -98,16 +139,18 @@ def blender(ply: Path, poses: np.ndarray, floor_z: float, size: int, fov: float,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=128)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
+    ap.add_argument("--frames", type=int, default=2048, help="about one default shard")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--repeat", type=int, default=2, help="best of this many runs")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     ap.add_argument("--fov", type=float, default=90.0)
     ap.add_argument("--seed", type=int, default=42)
     ap.add_argument("--area", default="Area_1")
-    ap.add_argument("--mesh", type=Path, help="a scenes/{area} dir with mesh.ply + mesh_labels.parquet")
+    ap.add_argument("--meshes", nargs="+", default=["default", "subdivided"], choices=["default", "subdivided"],
+                    help="the synthetic area's mesh and/or the same subdivided (--subdivide times)")
+    ap.add_argument("--subdivide", type=int, default=2, help="4^k triangles per triangle (2: 88,878 -> 1.42 M)")
+    ap.add_argument("--mesh", type=Path, help="a scenes/{area} dir with mesh.ply + mesh_labels.parquet (instead)")
     ap.add_argument("--floorplan", type=Path, help="its floorplans/{area} dir (floor_z, free cells for poses)")
-    ap.add_argument("--png-compression", type=int, default=1)
     ap.add_argument("--work", type=Path, default=ROOT / "benchmarks" / "render" / "work")
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "render" / "bench.json")
     ap.add_argument("--blender-python", default=os.environ.get("BPY_PYTHON", "/tmp/bpyvenv/bin/python"))
@@ -123,18 +166,23 @@ def main(argv=None) -> int:
     shutil.rmtree(work, ignore_errors=True)
     (work / "scene").mkdir(parents=True)
     if args.mesh:
-        mesh = load_mesh(args.mesh / "mesh.ply", args.mesh / "mesh_labels.parquet")
+        base = load_mesh(args.mesh / "mesh.ply", args.mesh / "mesh_labels.parquet")
         if not args.floorplan:
             ap.error("--mesh needs --floorplan (floor height and free cells for the poses)")
         plan = FloorPlan.load(args.floorplan)
         floor_z = float(plan.meta["floor_z"])
         poses = sample_poses(args.frames, args.seed, plan=plan)
-        src = f"{args.mesh}"
+        meshes = [(str(args.mesh), base)]
     else:
-        mesh, floor_z, rects = synthetic_scene(args.seed, args.area)
+        base, floor_z, rects = synthetic_scene(args.seed, args.area)
         poses = sample_poses(args.frames, args.seed, rects=rects)
-        src = f"synthetic {args.area} seed {args.seed}"
-    save_mesh(mesh, work / "scene" / "mesh.ply", work / "scene" / "mesh_labels.parquet")
+        meshes = []
+        for kind in args.meshes:
+            if kind == "default":
+                meshes.append((f"synthetic {args.area} seed {args.seed}", base))
+            else:
+                meshes.append((f"synthetic {args.area} seed {args.seed}, subdivided x{4 ** args.subdivide}",
+                               subdivide(base, args.subdivide)))
     FloorPlan(free=np.ones((4, 4), bool), resolution=1.0, origin=(0.0, 0.0), meta={"floor_z": floor_z}).save(work / "fp")
     import pandas as pd
 
@@ -143,39 +191,55 @@ def main(argv=None) -> int:
         "path_id": np.zeros(n, np.int32), "step": np.arange(n, dtype=np.int32),
         "x": poses[:, 0], "y": poses[:, 1], "yaw": poses[:, 2], "action": np.ones(n, np.int8),
     }).to_parquet(work / "steps.parquet")
-    print(f"mesh: {src}, {mesh.n_faces:,} triangles; {n} frames (rgb + depth + semantic PNG, level "
-          f"{args.png_compression}); cpu cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.2f}")
+    print(f"{n} frames (rgb + depth + semantic into frames.zarr.zip); cpu cores: {os.cpu_count()}; "
+          f"load average {os.getloadavg()[0]:.2f}")
     rows = []
-    for size in args.sizes:
-        for nt in args.threads:
-            cam = CameraSpec(size, size, args.fov, CAMERA_HEIGHT)
-            renderer = Renderer(mesh, cam, nthreads=nt, floor_z=floor_z)
-            spec = DatasetSpec.from_config("bench", {"width": size, "height": size, "fov_deg": args.fov,
-                                                     "modalities": ["rgb", "depth", "semantic"],
-                                                     "keyframes": {"mode": "every_k", "every_k": 1},
-                                                     "png_compression": args.png_compression})
-            cast_s, whole_s, render_s = [], [], []
-            for _ in range(args.repeat):
-                cast_s.append(bare_cast_seconds(renderer, poses))
-                t = time.perf_counter()
-                renderer.render(poses)
-                render_s.append(time.perf_counter() - t)
-                summ = render_shard(work / "steps.parquet", work / "scene" / "mesh.ply",
-                                    work / "scene" / "mesh_labels.parquet", work / "fp", work / "out",
-                                    spec, camera_height=CAMERA_HEIGHT, nthreads=nt, area="bench", shard="0",
-                                    mesh=mesh)
-                whole_s.append(summ["seconds"])
-            row = {
-                "size": size, "nthreads": nt, "frames": n,
-                "cast_fps": n / min(cast_s), "render_fps": n / min(render_s), "whole_fps": n / min(whole_s),
-            }
-            row["whole_fps_per_core"] = row["whole_fps"] / nt
-            row["whole_over_cast"] = row["whole_fps"] / row["cast_fps"]
-            rows.append(row)
-            print(f"{size}x{size} nthreads={nt}: bare cast {row['cast_fps']:7.1f} f/s | rays+cast+shade "
-                  f"{row['render_fps']:7.1f} f/s | whole path {row['whole_fps']:7.1f} f/s "
-                  f"({row['whole_fps_per_core']:6.1f} per core) | whole/cast {row['whole_over_cast']:.2f}", flush=True)
-    out = {"mesh": src, "triangles": mesh.n_faces, "frames": n, "rows": rows, "blender": []}
+    for src, mesh in meshes:
+        print(f"mesh: {src}, {mesh.n_faces:,} triangles", flush=True)
+        save_mesh(mesh, work / "scene" / "mesh.ply", work / "scene" / "mesh_labels.parquet")
+        for size in args.sizes:
+            for nt in args.threads:
+                cam = CameraSpec(size, size, args.fov, CAMERA_HEIGHT)
+                renderer = Renderer(mesh, cam, nthreads=nt, floor_z=floor_z)
+                spec = DatasetSpec.from_config("bench", {"width": size, "height": size, "fov_deg": args.fov,
+                                                         "modalities": ["rgb", "depth", "semantic"],
+                                                         "keyframes": {"mode": "every_k", "every_k": 1}})
+                renderer.max_rays = SHARD_BATCH_RAYS  # the batches render_shard uses
+                cast_s, whole_s, render_s, job_s = [], [], [], []
+                for _ in range(args.repeat):
+                    cast_s.append(bare_cast_seconds(renderer, poses))
+                    t = time.perf_counter()
+                    renderer.render(poses, stored=True)
+                    render_s.append(time.perf_counter() - t)
+                    t = time.perf_counter()
+                    summ = render_shard(work / "steps.parquet", work / "scene" / "mesh.ply",
+                                        work / "scene" / "mesh_labels.parquet", work / "fp", work / "out",
+                                        spec, camera_height=CAMERA_HEIGHT, nthreads=nt, area="bench", shard="0",
+                                        mesh=mesh)
+                    job_s.append(time.perf_counter() - t)
+                    whole_s.append(summ["seconds"])
+                row = {
+                    "mesh": src, "triangles": mesh.n_faces, "size": size, "nthreads": nt, "frames": n,
+                    "cast_fps": n / min(cast_s), "render_fps": n / min(render_s), "whole_fps": n / min(whole_s),
+                    "setup_s": min(j - w for j, w in zip(job_s, whole_s)),
+                    "container_bytes_per_frame": summ["bytes"] / n, "load_average": os.getloadavg()[0],
+                }
+                row["whole_over_cast"] = row["whole_fps"] / row["cast_fps"]
+                rows.append(row)
+                print(f"  {size}x{size} nthreads={nt}: bare cast {row['cast_fps']:7.1f} f/s | rays+cast+shade "
+                      f"{row['render_fps']:7.1f} f/s | whole path {row['whole_fps']:7.1f} f/s | whole/cast "
+                      f"{row['whole_over_cast']:.2f} | + setup {row['setup_s']:.2f} s | load {row['load_average']:.2f}",
+                      flush=True)
+            views = Renderer(mesh, CameraSpec(size, size, args.fov, CAMERA_HEIGHT), floor_z=floor_z).render(poses[:64])
+            pngb = png_bytes_per_frame(views)
+            print(f"  {size}x{size}: container {rows[-1]['container_bytes_per_frame']:.0f} bytes/frame "
+                  f"(PNG level 1 would be {pngb:.0f} bytes/frame in 3 files)", flush=True)
+            for r in rows:
+                if r["mesh"] == src and r["size"] == size:
+                    r["png_bytes_per_frame"] = pngb
+    out = {"frames": n, "rows": rows, "blender": []}
+    src, mesh = meshes[0]
+    save_mesh(mesh, work / "scene" / "mesh.ply", work / "scene" / "mesh_labels.parquet")
 
     if args.no_blender:
         print("blender: skipped (--no-blender)")
@@ -185,7 +249,7 @@ def main(argv=None) -> int:
         bp = poses[: args.blender_frames]
         for size in args.sizes:
             nt = max(args.threads)
-            ours = next(r for r in rows if r["size"] == size and r["nthreads"] == nt)
+            ours = next(r for r in rows if r["size"] == size and r["nthreads"] == nt and r["mesh"] == src)
             engines = ["CYCLES"] + (["DEFAULT"] if args.blender_default and size == min(args.sizes) else [])
             for engine in engines:
                 res = blender(work / "scene" / "mesh.ply", bp if engine == "CYCLES" else bp[:2], floor_z, size,

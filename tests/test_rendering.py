@@ -12,6 +12,7 @@ from indoornav.actions import MOVE_FORWARD, STOP, TURN_LEFT
 from indoornav.classes import CLASS_ID
 from indoornav.floorplan import FloorPlan
 from indoornav.io import read_parquet_metadata, read_png, sha256_file
+from indoornav.data import open_shard
 from indoornav.keyframes import KeyframeSpec, select_keyframes
 from indoornav.mesh import LabelledMesh, save_mesh
 from indoornav.rendering import (
@@ -278,12 +279,12 @@ def area_dir(tmp_path_factory, mesh):
     return d
 
 
-def _render(area_dir, out, k=2, mods=("rgb", "depth", "semantic"), writers="auto"):
+def _render(area_dir, out, k=2, mods=("rgb", "depth", "semantic"), writer_threads=1):
     spec = DatasetSpec.from_config("t", {"width": 32, "height": 24, "fov_deg": 90.0, "modalities": list(mods),
                                          "keyframes": {"mode": "every_k", "every_k": k}})
     return render_shard(area_dir / "traj" / "000.parquet", area_dir / "mesh.ply", area_dir / "mesh_labels.parquet",
                         area_dir / "fp", out, spec, camera_height=0.8, nthreads=2, area="Area_T", shard="000",
-                        writers=writers)
+                        writer_threads=writer_threads)
 
 
 def test_shard_frames_table_and_projection(area_dir, tmp_path):
@@ -291,6 +292,8 @@ def test_shard_frames_table_and_projection(area_dir, tmp_path):
     summary = _render(area_dir, out)
     fr = pd.read_parquet(out / "frames.parquet")
     assert summary["frames"] == len(fr) > 0
+    assert fr.frame.tolist() == list(range(len(fr)))
+    shard = open_shard(out)
     steps = pd.read_parquet(area_dir / "traj" / "000.parquet")
     # prev_action is the previous step's action of the full trajectory, -1 at step 0
     for row in fr.itertuples():
@@ -310,8 +313,8 @@ def test_shard_frames_table_and_projection(area_dir, tmp_path):
     for row in fr.itertuples():
         K = np.array([[row.fx, 0, row.cx], [0, row.fy, row.cy], [0, 0, 1]])
         Rt = np.asarray(row.world_to_camera).reshape(3, 4)
-        depth = read_png(out / row.depth).astype(np.float64) / 1000.0
-        sem = read_png(out / row.semantic)
+        depth = shard.read("depth", row.frame).astype(np.float64) / 1000.0
+        sem = shard.read("semantic", row.frame)
         fwd = np.array([math.cos(row.yaw), math.sin(row.yaw)])
         # the point on the wall straight ahead, 0.3 m above the camera
         for ax, val in ((0, LX), (0, 0.0), (1, LY), (1, 0.0)):
@@ -343,18 +346,19 @@ def test_shard_frames_table_and_projection(area_dir, tmp_path):
 
 def test_shard_is_deterministic_and_replaces_stale_frames(area_dir, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    _render(area_dir, a, k=1, writers="thread")
-    _render(area_dir, b, k=1, writers="process")  # forked writer processes: same bytes
-    fa = pd.read_parquet(a / "frames.parquet")
-    for col in ("rgb", "depth", "semantic"):
-        for f in fa[col]:
-            assert sha256_file(a / f) == sha256_file(b / f)
-    assert sha256_file(a / "frames.parquet") == sha256_file(b / "frames.parquet")
-    # re-rendering with fewer keyframes removes the frames that are no longer listed
+    (a / "rgb").mkdir(parents=True)  # PNG folder of the earlier layout
+    (a / "rgb" / "00000_0000.png").write_bytes(b"old")
+    _render(area_dir, a, k=1, writer_threads=1)
+    _render(area_dir, b, k=1, writer_threads=3)  # more compression threads: same bytes
+    for name in ("frames.parquet", "frames.zarr.zip"):
+        assert sha256_file(a / name) == sha256_file(b / name), name
+    assert sorted(p.name for p in a.iterdir()) == ["frames.parquet", "frames.zarr.zip"]  # stale PNGs gone
+    # re-rendering with fewer keyframes and one modality replaces the container
     _render(area_dir, a, k=3, mods=("depth",))
     fa2 = pd.read_parquet(a / "frames.parquet")
-    assert sorted(p.name for p in (a / "depth").iterdir()) == sorted(f.split("/")[1] for f in fa2.depth)
-    assert not (a / "rgb").exists()
+    sh = open_shard(a)
+    assert sh.modalities == ["depth"] and len(sh.container) == len(fa2)
+    assert sorted(p.name for p in a.iterdir()) == ["frames.parquet", "frames.zarr.zip"]  # no temporary left
 
 
 def test_frame_strip_and_summary(area_dir, tmp_path):
@@ -399,11 +403,12 @@ def test_shard_inputs_checked_and_goal_columns_used(area_dir, tmp_path):
     render_shard(tmp_path / "g.parquet", *args, tmp_path / "o2", DatasetSpec.from_config("t", {"modalities": ["semantic"]}))
     fr = pd.read_parquet(tmp_path / "o2" / "frames.parquet")
     assert (fr.goal_x == 3.5).all() and (fr.goal_y == 2.5).all() and (fr.behavior == "").all()
-    assert list(fr.semantic[:1]) == ["semantic/00000_0000.png"] and "rgb" not in fr.columns
+    assert open_shard(tmp_path / "o2").modalities == ["semantic"] and "rgb" not in fr.columns
     # an empty shard gives an empty, well-typed index
     steps.iloc[:0].to_parquet(tmp_path / "e.parquet")
     summ = render_shard(tmp_path / "e.parquet", *args, tmp_path / "o3", spec)
     assert summ["frames"] == 0 and len(pd.read_parquet(tmp_path / "o3" / "frames.parquet")) == 0
+    assert len(open_shard(tmp_path / "o3")) == 0 and open_shard(tmp_path / "o3").read_all("depth").shape == (0, 64, 64)
 
 
 def test_synthetic_area_depth_and_classes_match_its_boxes():

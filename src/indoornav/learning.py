@@ -220,20 +220,22 @@ FRAME_COLUMNS = ("area", "shard", "path_id", "step", "x", "y", "yaw", "action", 
 
 
 def load_frames(index_paths: Sequence[str | os.PathLike], modalities: Sequence[str]) -> FrameArrays:
-    """Read ``frames.parquet`` files and their images into memory (uint8 / uint16 arrays)."""
-    import pandas as pd
+    """Read rendered shards (their ``frames.parquet`` and the ``frames.zarr.zip`` beside it, or
+    PNG files of the earlier layout) into memory (uint8 / uint16 arrays), via :mod:`indoornav.data`."""
+    from .data import ContainerError, open_shard
 
     parts = []
     for p in sorted(str(p) for p in index_paths):
         p = Path(p)
         if not p.is_file():
             raise FileNotFoundError(f"{p}: frames index missing (run the renders stage first)")
-        df = pd.read_parquet(p)
-        missing = [c for c in FRAME_COLUMNS + tuple(modalities) if c not in df.columns]
+        sh = open_shard(p)
+        df = sh.frames
+        missing = [c for c in FRAME_COLUMNS if c not in df.columns] + [m for m in modalities if m not in sh.modalities]
         if missing:
             raise LearningError(
-                f"{p}: columns {missing} missing; a frames.parquet needs {list(FRAME_COLUMNS)} plus one "
-                f"file-name column per modality used ({list(modalities)})"
+                f"{p}: columns {missing} missing; a frames.parquet needs {list(FRAME_COLUMNS)} plus, per modality "
+                f"used ({list(modalities)}), an array in its container (or a PNG file-name column)"
             )
         if len(df) == 0:
             continue
@@ -253,17 +255,18 @@ def load_frames(index_paths: Sequence[str | os.PathLike], modalities: Sequence[s
             path_key=(df["area"].astype(str) + "/" + df["shard"].astype(str) + "/" + df["path_id"].astype(str)).to_numpy(object),
             area=df["area"].astype(str).to_numpy(object),
         )
-        base = p.parent
-        if "depth" in modalities:
-            imgs = [read_png(base / f) for f in df["depth"]]
-            if any(im.dtype != np.uint16 or im.ndim != 2 for im in imgs):
-                raise LearningError(f"{p}: depth images must be single-channel uint16 PNGs in millimetres")
-            arr.depth = np.stack(imgs)
-        if "rgb" in modalities:
-            imgs = [read_png(base / f) for f in df["rgb"]]
-            if any(im.dtype != np.uint8 or im.ndim != 3 for im in imgs):
-                raise LearningError(f"{p}: rgb images must be 3-channel uint8 PNGs")
-            arr.rgb = np.stack(imgs)
+        frames = df["frame"].to_numpy()
+        for m, dtype, ndim in (("depth", np.uint16, 3), ("rgb", np.uint8, 4)):
+            if m not in modalities:
+                continue
+            try:
+                imgs = sh.read(m, frames)
+            except ContainerError as e:
+                raise LearningError(str(e)) from e
+            if imgs.dtype != dtype or imgs.ndim != ndim:
+                raise LearningError(f"{p}: {m} images must be {np.dtype(dtype).name} "
+                                    f"({'millimetres' if m == 'depth' else '3 channels'}), got {imgs.dtype} {imgs.shape[1:]}")
+            setattr(arr, m, imgs)
         parts.append(arr)
     if not parts:
         raise LearningError(f"no frames in {list(map(str, index_paths))}")

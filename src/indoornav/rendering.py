@@ -40,11 +40,13 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
 
+from .data.container import CONTAINER_NAME, STORED
 from .mesh import LabelledMesh
 
 MODALITIES: tuple[str, ...] = ("rgb", "depth", "semantic", "instance", "room")
@@ -156,6 +158,7 @@ class Renderer:
         light_dir: Sequence[float] = LIGHT_DIR,
         ambient: float = AMBIENT,
         diffuse: float = DIFFUSE,
+        fused: bool = True,
     ) -> None:
         import open3d as o3d
 
@@ -168,6 +171,7 @@ class Renderer:
         self.floor_z = float(estimate_floor_z(mesh) if floor_z is None else floor_z)
         self.camera_z = self.floor_z + float(camera.height_m)
         self.max_rays = int(max_rays)
+        self.fused = bool(fused) and _kernels() is not None  # compiled rays + shading (numba), else numpy
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(
@@ -236,6 +240,15 @@ class Renderer:
         n = len(poses)
         z = np.broadcast_to(np.asarray(self.camera_z if camera_z is None else camera_z, np.float64), (n,))
         H, W = self.camera.height, self.camera.width
+        k = _kernels() if self.fused else None
+        if k is not None:
+            out = np.empty((n, H, W, 6), np.float32)
+            f32 = lambda v: np.ascontiguousarray(v, np.float32)  # noqa: E731
+            with _KERNEL_LOCK:
+                self._set_kernel_threads(k)
+                k.rays(f32(poses[:, 0]), f32(poses[:, 1]), f32(z), f32(np.cos(poses[:, 2])), f32(np.sin(poses[:, 2])),
+                       self._ray_a, self._ray_b, out)
+            return out
         c = np.cos(poses[:, 2]).astype(np.float32)[:, None, None]
         s = np.sin(poses[:, 2]).astype(np.float32)[:, None, None]
         a = self._ray_a[None, None, :]  # (1, 1, W)
@@ -260,11 +273,14 @@ class Renderer:
         poses: np.ndarray,
         modalities: Iterable[str] = ("rgb", "depth", "semantic"),
         camera_z: float | np.ndarray | None = None,
+        stored: bool = False,
     ) -> dict[str, np.ndarray]:
         """Render (N, 3) poses (x, y, yaw); returns {modality: (N, H, W[, 3]) array}.
 
         ``camera_z`` overrides the camera height (scalar or per pose; default floor_z +
         camera height). Batches of up to ``max_rays`` rays go to one ``cast_rays`` call.
+        ``stored``: depth comes as uint16 millimetres (rounded half up, clipped at 65.535 m,
+        0 = no hit) computed in the same pass, as the shard container stores it.
         """
         mods = tuple(modalities)
         for m in mods:
@@ -276,7 +292,8 @@ class Renderer:
         zs = np.broadcast_to(np.asarray(self.camera_z if camera_z is None else camera_z, np.float64), (n,))
         out: dict[str, np.ndarray] = {}
         shapes = {"rgb": (n, H, W, 3), "depth": (n, H, W), "semantic": (n, H, W), "instance": (n, H, W), "room": (n, H, W)}
-        dtypes = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint8, "instance": np.int32, "room": np.int32}
+        dtypes = {"rgb": np.uint8, "depth": np.uint16 if stored else np.float32, "semantic": np.uint8,
+                  "instance": np.int32, "room": np.int32}
         for m in mods:
             out[m] = np.empty(shapes[m], dtypes[m])
         per = max(1, self.max_rays // (H * W))
@@ -286,14 +303,57 @@ class Renderer:
             self._shade(hit, {m: out[m][a:b] for m in mods})
         return out
 
+    def _set_kernel_threads(self, k) -> None:
+        import numba
+
+        want = self.nthreads if self.nthreads > 0 else numba.config.NUMBA_NUM_THREADS
+        numba.set_num_threads(max(1, min(want, numba.config.NUMBA_NUM_THREADS)))
+
     def _shade(self, hit: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> None:
+        k = _kernels() if self.fused else None
+        if k is None:
+            return self._shade_numpy(hit, out)
+        P = hit["t_hit"].size
+        none8, none16, none32, nonef = (np.zeros(1, d) for d in (np.uint8, np.uint16, np.int32, np.float32))
+
+        def flat(name, dummy, channels=1):
+            a = out.get(name)
+            if a is None or a.dtype != dummy.dtype:
+                return dummy, False
+            return a.reshape(P * channels), True
+
+        rgb, w_rgb = flat("rgb", none8, 3)
+        dmm, w_dmm = flat("depth", none16)
+        dfl, w_dfl = flat("depth", nonef)
+        sem, w_sem = flat("semantic", none8)
+        inst, w_inst = flat("instance", none32)
+        room, w_room = flat("room", none32)
+        with _KERNEL_LOCK:
+            self._set_kernel_threads(k)
+            k.shade(hit["t_hit"].reshape(P), hit["primitive_ids"].reshape(P), hit["primitive_uvs"].reshape(P, 2),
+                    np.uint32(self._n_faces), self._flat, self._flat_rgb, self._col_tab, self._cls, self._inst,
+                    self._room, w_rgb, rgb, w_dmm, dmm, w_dfl, dfl, w_sem, sem, w_inst, inst, w_room, room)
+        for name, a in (("rgb", rgb), ("depth", dmm if w_dmm else dfl), ("semantic", sem), ("instance", inst),
+                        ("room", room)):
+            if name in out and not np.shares_memory(a, out[name]):
+                out[name][...] = a.reshape(out[name].shape)
+
+    def _shade_numpy(self, hit: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> None:
         t = hit["t_hit"]
         # Misses carry INVALID_ID (2^32 - 1): clamping maps them onto the sentinel row.
         prim = np.minimum(hit["primitive_ids"], np.uint32(self._n_faces))
         if "depth" in out:
             d = out["depth"]
-            d[...] = t
-            d[~np.isfinite(t)] = 0.0
+            if d.dtype == np.uint16:
+                # millimetres in float32: t * 1000 + 0.5, clipped; misses (t = inf) are 0
+                mm = np.multiply(t, np.float32(1000.0), dtype=np.float32)
+                mm += np.float32(0.5)
+                np.minimum(mm, np.float32(DEPTH_MAX_MM), out=mm)
+                mm[prim == self._n_faces] = 0.0
+                d[...] = mm
+            else:
+                d[...] = t
+                d[~np.isfinite(t)] = 0.0
         if "semantic" in out:
             np.take(self._cls, prim, out=out["semantic"])
         if "instance" in out:
@@ -314,6 +374,92 @@ class Renderer:
                     rgb += uv[:, 1:2] * tab[:, 2, :]
                     np.clip(rgb, 0.0, 255.0, out=rgb)
                     rgb_out[sel] = rgb.astype(np.uint8)  # truncating c + 0.5 rounds
+
+_KERNELS: object = None
+_KERNEL_LOCK = threading.Lock()
+
+
+def _kernels():
+    """The compiled rays and shading kernels (numba, parallel over image rows), or None without
+    numba. They compute exactly what the numpy code computes (tests compare the two)."""
+    global _KERNELS
+    if _KERNELS is None:
+        try:
+            _KERNELS = _compile_kernels()
+        except ImportError:  # pragma: no cover - numba is a dependency
+            _KERNELS = False
+    return _KERNELS or None
+
+
+def _compile_kernels():
+    import types
+
+    import numba as nb
+
+    # workqueue: fork-safe and needs no TBB / OpenMP runtime; it must not be entered by two
+    # threads at once, so the kernel calls hold _KERNEL_LOCK.
+    nb.config.THREADING_LAYER = "workqueue"
+
+    @nb.njit(parallel=True, cache=True)
+    def rays(px, py, pz, c, s, a, b, out):  # pragma: no cover - compiled
+        n, H, W = out.shape[0], out.shape[1], out.shape[2]
+        for k in nb.prange(n * H):
+            i = k // H
+            r = k - i * H
+            ci, si, bz = c[i], s[i], -b[r]
+            for col in range(W):
+                av = a[col]
+                out[i, r, col, 0] = px[i]
+                out[i, r, col, 1] = py[i]
+                out[i, r, col, 2] = pz[i]
+                out[i, r, col, 3] = av * si + ci
+                out[i, r, col, 4] = ci * -av + si
+                out[i, r, col, 5] = bz
+
+    @nb.njit(parallel=True, cache=True)
+    def shade(t, prim, uv, nf, flat, flat_rgb, tab, cls, inst, room, w_rgb, rgb, w_dmm, dmm, w_dfl, dfl,
+              w_sem, sem, w_inst, inst_out, w_room, room_out):  # pragma: no cover - compiled
+        P = t.shape[0]
+        block = 4096
+        for blk in nb.prange((P + block - 1) // block):
+            for q in range(blk * block, min(P, (blk + 1) * block)):
+                p = prim[q]
+                if p > nf:
+                    p = nf
+                if w_dmm:
+                    if p == nf:
+                        dmm[q] = 0
+                    else:
+                        mm = t[q] * np.float32(1000.0) + np.float32(0.5)
+                        if mm > np.float32(65535.0):
+                            mm = np.float32(65535.0)
+                        dmm[q] = np.uint16(mm)
+                if w_dfl:
+                    dfl[q] = np.float32(0.0) if p == nf else t[q]
+                if w_sem:
+                    sem[q] = cls[p]
+                if w_inst:
+                    inst_out[q] = inst[p]
+                if w_room:
+                    room_out[q] = room[p]
+                if w_rgb:
+                    if flat[p]:
+                        for ch in range(3):
+                            rgb[3 * q + ch] = flat_rgb[p, ch]
+                    else:
+                        u, v = uv[q, 0], uv[q, 1]
+                        for ch in range(3):
+                            x = tab[p, 0, ch]
+                            x += u * tab[p, 1, ch]
+                            x += v * tab[p, 2, ch]
+                            if x < np.float32(0.0):
+                                x = np.float32(0.0)
+                            elif x > np.float32(255.0):
+                                x = np.float32(255.0)
+                            rgb[3 * q + ch] = np.uint8(x)
+
+    return types.SimpleNamespace(rays=rays, shade=shade)
+
 
 # ----------------------------------------------------------------------------------------
 # Encoding for files
@@ -480,29 +626,6 @@ def keyframe_mask(df, spec) -> np.ndarray:
     return keep
 
 
-def _noop() -> None:
-    return None
-
-
-_IO_THREADS = None
-
-
-def _write_pngs(out_dir: str, modality: str, names: list, images: np.ndarray, level: int) -> int:
-    """Encode and write one modality of a batch (in a writer process; a few threads hide fsync)."""
-    from concurrent.futures import ThreadPoolExecutor
-    from pathlib import Path
-
-    from .io import write_png_atomic
-
-    global _IO_THREADS
-    if _IO_THREADS is None:
-        _IO_THREADS = ThreadPoolExecutor(max_workers=3)
-    enc = encode_for_png(modality, images)
-    d = Path(out_dir)
-    list(_IO_THREADS.map(lambda i: write_png_atomic(d / names[i], enc[i], level), range(len(names))))
-    return len(names)
-
-
 class _Progress:
     def __init__(self, total: int, log, label: str, every_s: float = 10.0) -> None:
         import sys
@@ -540,6 +663,64 @@ class _Progress:
         return self._time() - self.t0
 
 
+@dataclass
+class FrameSelection:
+    """The keyframes of one shard: the sorted steps table, the kept rows, their poses and [R|t]."""
+
+    steps: "pd.DataFrame"  # noqa: F821
+    frames: "pd.DataFrame"  # noqa: F821
+    poses: np.ndarray  # (n, 3) x, y, yaw
+    camera_z: float
+    world_to_camera: np.ndarray  # (n, 3, 4)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def select_frames(steps_path, dataset: "DatasetSpec", camera_z: float) -> FrameSelection:
+    """Read a trajectory shard and keep its keyframes (``datasets.<name>.keyframes``)."""
+    from .keyframes import KeyframeSpec
+
+    kspec = KeyframeSpec.from_config(dataset.keyframes, f"datasets.{dataset.name}.keyframes")
+    df = load_steps(steps_path)
+    keep = keyframe_mask(df, kspec) if len(df) else np.zeros(0, bool)
+    fr = df.loc[keep].reset_index(drop=True)
+    n = len(fr)
+    poses = fr[["x", "y", "yaw"]].to_numpy(np.float64)
+    Rt = world_to_camera(poses[:, 0], poses[:, 1], np.full(n, camera_z), poses[:, 2]) if n else np.zeros((0, 3, 4))
+    return FrameSelection(df, fr, poses, float(camera_z), Rt)
+
+
+def frames_table(sel: FrameSelection, cam: CameraSpec, area: str, shard: str) -> "pa.Table":  # noqa: F821
+    """One row per frame: where it was taken, the expert's labels, K and [R|t]; ``frame`` is the
+    frame's index in the container's arrays."""
+    import pyarrow as pa
+
+    fr, poses, n = sel.frames, sel.poses, len(sel)
+    cols = {
+        "area": pa.array([area] * n, pa.string()),
+        "shard": pa.array([str(shard)] * n, pa.string()),
+        "frame": pa.array(np.arange(n, dtype=np.int32)),
+        "path_id": pa.array(fr["path_id"].to_numpy().astype(np.int32)),
+        "step": pa.array(fr["step"].to_numpy().astype(np.int32)),
+        "x": pa.array(poses[:, 0]),
+        "y": pa.array(poses[:, 1]),
+        "yaw": pa.array(poses[:, 2]),
+        "camera_z": pa.array(np.full(n, sel.camera_z)),
+        "action": pa.array(fr["action"].to_numpy().astype(np.int8)),
+        "prev_action": pa.array(fr["prev_action"].to_numpy().astype(np.int8)),
+        "behavior": pa.array(fr["behavior"].astype(str).tolist(), pa.string()),
+        "room": pa.array(fr["room"].to_numpy().astype(np.int32)),
+        "room_name": pa.array(fr["room_name"].astype(str).tolist(), pa.string()),
+        "goal_x": pa.array(fr["goal_x"].to_numpy(np.float64)),
+        "goal_y": pa.array(fr["goal_y"].to_numpy(np.float64)),
+    }
+    for k in ("fx", "fy", "cx", "cy"):
+        cols[k] = pa.array(np.full(n, getattr(cam, k)))
+    cols["world_to_camera"] = pa.array(list(sel.world_to_camera.reshape(n, 12)), pa.list_(pa.float64(), 12))
+    return pa.table(cols)
+
+
 def render_shard(
     steps_path,
     mesh_ply,
@@ -554,155 +735,80 @@ def render_shard(
     log=None,
     mesh: LabelledMesh | None = None,
     frames_name: str = "frames.parquet",
-    writers: str = "auto",
+    container_name: str = CONTAINER_NAME,
+    writer_threads: int | None = None,
 ) -> dict:
-    """Render the keyframes of one trajectory shard into ``out_dir`` (images, then frames.parquet).
+    """Render the keyframes of one trajectory shard into ``out_dir``: the container
+    (``frames.zarr.zip``, see :mod:`indoornav.data.container`), then ``frames.parquet``.
 
     ``floorplan_dir`` gives the floor height (``FloorPlan.meta['floor_z']``); the camera is
-    ``camera_height`` above it. ``writers``: PNGs are encoded and written by ``nthreads``
-    forked processes ("process") or by threads ("thread"); "auto" takes processes from 256
-    frames on. Both give the same bytes. Returns a summary (frames, seconds, frames per second).
+    ``camera_height`` above it. Embree casts with ``nthreads``; the writer compresses on
+    ``writer_threads`` (default 1). Returns a summary (frames, seconds, frames per second, bytes).
     """
     import shutil
-    from concurrent.futures import ThreadPoolExecutor
     from pathlib import Path
 
-    import pyarrow as pa
-
+    from .data.container import ShardWriter, modality_specs
     from .floorplan import FloorPlan
-    from .io import sha256_file, sha256_files, versions, write_parquet_atomic, write_png_atomic
-    from .keyframes import KeyframeSpec
+    from .io import sha256_file, sha256_files, versions, write_parquet_atomic
     from .mesh import load_mesh
 
     steps_path, out_dir = Path(steps_path), Path(out_dir)
     area = area or steps_path.parent.name
     shard = shard or steps_path.stem
-    kspec = KeyframeSpec.from_config(dataset.keyframes, f"datasets.{dataset.name}.keyframes")
     plan = FloorPlan.load(floorplan_dir)
     if "floor_z" not in plan.meta:
         raise RenderError(f"{floorplan_dir}/floorplan.yaml: key indoornav.floor_z missing (rebuild the floor plan)")
     floor_z = float(plan.meta["floor_z"])
-    if mesh is None:
-        mesh = load_mesh(mesh_ply, mesh_labels)
     cam = dataset.camera(camera_height)
     cam.validate(f"datasets.{dataset.name}")
     camera_z = floor_z + float(camera_height)
-
-    df = load_steps(steps_path)
-    keep = keyframe_mask(df, kspec) if len(df) else np.zeros(0, bool)
-    fr = df.loc[keep].reset_index(drop=True)
-    n = len(fr)
-    poses = fr[["x", "y", "yaw"]].to_numpy(np.float64)
-    Rt = world_to_camera(poses[:, 0], poses[:, 1], np.full(n, camera_z), poses[:, 2]) if n else np.zeros((0, 3, 4))
-    files = {m: [frame_file(m, p, s) for p, s in zip(fr["path_id"], fr["step"])] for m in dataset.modalities}
-
-    # Fresh image folders: stale frames of an earlier configuration must not linger.
-    if out_dir.exists():
-        for d in FILE_DIRS.values():
-            shutil.rmtree(out_dir / d, ignore_errors=True)
-    for m in dataset.modalities:
-        (out_dir / FILE_DIRS[m]).mkdir(parents=True, exist_ok=True)
-
+    sel = select_frames(steps_path, dataset, camera_z)
+    n = len(sel)
+    if mesh is None:
+        mesh = load_mesh(mesh_ply, mesh_labels)
+    # PNG folders of the earlier layout must not linger beside the container.
+    for d in FILE_DIRS.values():
+        shutil.rmtree(out_dir / d, ignore_errors=True)
     label = f"render {dataset.name}/{area}/{shard}"
-    if writers == "auto":
-        writers = "process" if n >= 256 else "thread"
-    if writers not in ("process", "thread"):
-        raise RenderError(f"writers = {writers!r}: expected 'auto', 'process' or 'thread'")
-    if log is not None:
-        log.info("%s: %d keyframes of %d steps (%d paths), %dx%d, modalities %s, nthreads %d, %s writers",
-                 label, n, len(df), df["path_id"].nunique() if len(df) else 0, cam.width, cam.height,
-                 ",".join(dataset.modalities), nthreads, writers)
-    level = int(dataset.png_compression)
     nthreads = int(nthreads) if int(nthreads) > 0 else (os.cpu_count() or 1)
-    if writers == "process":
-        # cast_rays holds the GIL for its whole call, which starves writer *threads*; writer
-        # processes (forked before the Embree scene exists) encode and write beside it.
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        pool = ProcessPoolExecutor(max_workers=nthreads, mp_context=mp.get_context("fork"))
-        for f in [pool.submit(_noop) for _ in range(nthreads)]:
-            f.result()
-        per = max(1, (1 << 18) // (cam.width * cam.height))
-    else:
-        # Encoding releases the GIL and each atomic write waits on fsync (I/O, not CPU); short
-        # cast_rays calls let the threads in between them.
-        pool = ThreadPoolExecutor(max_workers=max(4, 2 * nthreads))
-        per = max(1, int(SHARD_BATCH_RAYS) // (cam.width * cam.height))
-    try:
-        renderer = Renderer(mesh, cam, nthreads=nthreads, floor_z=floor_z)
-        prog = _Progress(n, log, label)
-        pending: list = []
-        max_pending = 2 if writers == "thread" else 2 * nthreads + 1
-        for a in range(0, n, per):
-            b = min(n, a + per)
-            views = renderer.render(poses[a:b], dataset.modalities)
-            batch = []
-            for m in dataset.modalities:
-                names = files[m][a:b]
-                if writers == "process":
-                    batch.append(pool.submit(_write_pngs, str(out_dir), m, names, views[m], level))
-                else:
-                    enc = encode_for_png(m, views[m])
-                    batch += [pool.submit(write_png_atomic, out_dir / names[i], enc[i], level) for i in range(b - a)]
-            pending.append((b - a, batch))
-            while len(pending) >= max_pending:
-                k, futs = pending.pop(0)
-                for f in futs:
-                    f.result()
-                prog.update(k)
-        for k, futs in pending:
-            for f in futs:
-                f.result()
-            prog.update(k)
-    finally:
-        pool.shutdown(wait=True)
-    seconds = prog.close()
-
-    cols = {
-        "area": pa.array([area] * n, pa.string()),
-        "shard": pa.array([str(shard)] * n, pa.string()),
-        "path_id": pa.array(fr["path_id"].to_numpy().astype(np.int32)),
-        "step": pa.array(fr["step"].to_numpy().astype(np.int32)),
-        "x": pa.array(poses[:, 0]),
-        "y": pa.array(poses[:, 1]),
-        "yaw": pa.array(poses[:, 2]),
-        "camera_z": pa.array(np.full(n, camera_z)),
-        "action": pa.array(fr["action"].to_numpy().astype(np.int8)),
-        "prev_action": pa.array(fr["prev_action"].to_numpy().astype(np.int8)),
-        "behavior": pa.array(fr["behavior"].astype(str).tolist(), pa.string()),
-        "room": pa.array(fr["room"].to_numpy().astype(np.int32)),
-        "room_name": pa.array(fr["room_name"].astype(str).tolist(), pa.string()),
-        "goal_x": pa.array(fr["goal_x"].to_numpy(np.float64)),
-        "goal_y": pa.array(fr["goal_y"].to_numpy(np.float64)),
-    }
-    for m in dataset.modalities:
-        cols[m] = pa.array(files[m], pa.string())  # file name relative to the shard dir
-    for k in ("fx", "fy", "cx", "cy"):
-        cols[k] = pa.array(np.full(n, getattr(cam, k)))
-    cols["world_to_camera"] = pa.array(list(Rt.reshape(n, 12)), pa.list_(pa.float64(), 12))
-    table = pa.table(cols)
+    if log is not None:
+        log.info("%s: %d keyframes of %d steps (%d paths), %dx%d, modalities %s, nthreads %d",
+                 label, n, len(sel.steps), sel.steps["path_id"].nunique() if len(sel.steps) else 0, cam.width,
+                 cam.height, ",".join(dataset.modalities), nthreads)
     meta = {
         "dataset": dataset.to_dict(),
         "camera": {"width": cam.width, "height": cam.height, "fov_deg": cam.fov_deg, "camera_height": cam.height_m,
                    "floor_z": floor_z, "camera_z": camera_z,
                    "K": cam.K().tolist(), "convention": "OpenCV: x right, y down, z forward; p_cam = R p_world + t; "
                    "world_to_camera = [R|t] row-major; integer pixel coords at pixel centres"},
-        "png": {"depth": "uint16 mm, 0 = no hit", "semantic": "uint8 class id, 255 = no hit",
-                "instance": "uint16, 65535 = no hit", "room": "uint16 room id, 0 = none"},
+        "container": container_name,
+        "stored": {m: STORED[m][3] for m in dataset.modalities},
         "area": area,
         "shard": str(shard),
         "mesh_sha256": sha256_files([mesh_ply, mesh_labels]) if mesh_ply is not None else None,
         "steps_sha256": sha256_file(steps_path),
-        "n_steps": int(len(df)),
+        "n_steps": int(len(sel.steps)),
         "n_frames": int(n),
         "versions": versions(),
     }
-    write_parquet_atomic(table, out_dir / frames_name, metadata=meta)
+    renderer = Renderer(mesh, cam, nthreads=nthreads, floor_z=floor_z)
+    specs = modality_specs(dataset.modalities, cam.height, cam.width)
+    per = max(1, int(SHARD_BATCH_RAYS) // (cam.width * cam.height))
+    prog = _Progress(n, log, label)
+    with ShardWriter(out_dir / container_name, specs, n, threads=writer_threads or 1, attributes=meta) as writer:
+        for a in range(0, n, per):
+            b = min(n, a + per)
+            writer.write(renderer.render(sel.poses[a:b], dataset.modalities, stored=True))
+            prog.update(b - a)
+    seconds = prog.close()
+    write_parquet_atomic(frames_table(sel, cam, area, str(shard)), out_dir / frames_name, metadata=meta)
     fps = n / seconds if seconds > 0 else float("nan")
     if log is not None:
-        log.info("%s: done, %d frames in %.2f s, %.1f frames/s", label, n, seconds, fps)
-    return {"frames": n, "steps": int(len(df)), "seconds": seconds, "fps": fps}
+        log.info("%s: done, %d frames in %.2f s, %.1f frames/s, %.0f bytes per frame", label, n, seconds, fps,
+                 writer.stored_bytes / max(1, n))
+    return {"frames": n, "steps": int(len(sel.steps)), "seconds": seconds, "fps": fps,
+            "bytes": int((out_dir / container_name).stat().st_size)}
 
 
 # ----------------------------------------------------------------------------------------
@@ -753,13 +859,14 @@ def frame_strip(
     import pandas as pd
     from pathlib import Path
 
-    from .io import read_png
+    from .data import open_shard
 
     shard_dir = Path(shard_dir)
-    df = pd.read_parquet(shard_dir / "frames.parquet")
+    sh = open_shard(shard_dir / "frames.parquet")
+    df = sh.frames
     if len(df) == 0:
         raise RenderError(f"{shard_dir}/frames.parquet: no frames to draw")
-    mods = [m for m in modalities if m in df.columns]
+    mods = [m for m in modalities if m in sh.modalities]
     if not mods:
         raise RenderError(f"{shard_dir}/frames.parquet: none of the modalities {list(modalities)} were rendered")
     if path_id is None:
@@ -777,8 +884,9 @@ def frame_strip(
     rows = []
     for m in mods:
         tiles = []
-        for i in idx:
-            img = read_png(shard_dir / g.loc[i, m])
+        imgs = sh.read(m, g["frame"].to_numpy()[idx])
+        for j, i in enumerate(idx):
+            img = imgs[j]
             if m == "depth":
                 img = colorize_depth(png_from_depth(img), max_depth)
             elif m == "semantic":

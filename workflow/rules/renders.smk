@@ -3,7 +3,7 @@
 
 
 rule render:
-    """Keyframes of one shard: rgb/depth/semantic PNGs in the shard folder, then frames.parquet (written last)."""
+    """Keyframes of one shard: the images in one container (frames.zarr.zip), then frames.parquet (written last)."""
     input:
         steps="results/trajectories/{area}/{shard}.parquet",
         mesh="results/scenes/{area}/mesh.ply",
@@ -11,6 +11,7 @@ rule render:
         floorplan="results/floorplans/{area}/floorplan.yaml",
         floorplan_png="results/floorplans/{area}/floorplan.png",
     output:
+        container="results/renders/{dataset}/{area}/{shard}/frames.zarr.zip",
         frames="results/renders/{dataset}/{area}/{shard}/frames.parquet",
     log:
         "logs/renders/{dataset}/{area}/{shard}.log",
@@ -55,6 +56,7 @@ rule render_strip:
     """Frames of the longest path of an area's first shard, a row per modality (paper Figs 6 and 7)."""
     input:
         frames=lambda wc: f"results/renders/{wc.dataset}/{wc.area}/{SHARDS[0]}/frames.parquet",
+        container=lambda wc: f"results/renders/{wc.dataset}/{wc.area}/{SHARDS[0]}/frames.zarr.zip",
     output:
         path=report(
             "results/renders/{dataset}/{area}/strip.png",
