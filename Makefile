@@ -31,10 +31,15 @@ lock:
 setup: system-deps $(STAMP)
 
 # open3d links libusb-1.0; install it through apt only when the loader cannot find it.
+# The browser test of `indoornav serve` (tests/test_serve.py) drives Debian's headless
+# Chromium through its chromedriver; installed only when either is missing.
 system-deps:
 	@ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || { \
 	  echo "installing libusb-1.0-0 (needed by open3d)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; }
+	@command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1 || { \
+	  echo "installing chromium and chromium-driver (browser test of indoornav serve)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver; }
 
 # pyproject.toml has compatible ranges; constraints.txt the exact versions installed here.
 $(STAMP): pyproject.toml constraints.txt
