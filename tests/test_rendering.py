@@ -454,3 +454,25 @@ def test_synthetic_area_depth_and_classes_match_its_boxes():
         assert (out["semantic"][i].ravel()[ok] == cls[k[ok]]).mean() > 0.97
     assert agree / total > 0.99, agree / total
     assert len(np.unique(out["semantic"])) >= 5  # walls, floor, ceiling, doors, furniture...
+
+
+def test_compiled_rays_and_shading_equal_the_numpy_reference(cam):
+    """The numba pass (rays, then every modality from one read of the hit) against the numpy code."""
+    from indoornav.rendering import depth_to_png
+
+    m = box_room(n=3)
+    m.vertex_colors[:] = np.random.default_rng(4).integers(0, 256, m.vertex_colors.shape)  # interpolated colours
+    mods = ("rgb", "depth", "semantic", "instance", "room")
+    fast = Renderer(m, cam, nthreads=2, floor_z=0.0)
+    ref = Renderer(m, cam, nthreads=2, floor_z=0.0, fused=False)
+    assert fast.fused and not ref.fused
+    poses = np.array(POSES + [(0.3, 0.4, 2.5), (3.9, 2.9, -0.7)])
+    np.testing.assert_array_equal(fast.rays(poses), ref.rays(poses))
+    for stored in (False, True):
+        a, b = fast.render(poses, mods, stored=stored), ref.render(poses, mods, stored=stored)
+        for k in mods:
+            assert a[k].dtype == b[k].dtype
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # stored depth is the float depth in millimetres, rounded (to within the float32 rounding)
+    d = fast.render(poses, ("depth",))["depth"]
+    assert np.abs(fast.render(poses, ("depth",), stored=True)["depth"].astype(int) - depth_to_png(d)).max() <= 1

@@ -338,7 +338,7 @@ class ShardContainer:
         group = self._json("zarr.json")
         self.attributes = (group.get("attributes") or {}).get("indoornav", {})
         self.arrays: dict[str, _ArrayInfo] = {}
-        for key in sorted(entries):
+        for key in entries:  # the zip's order: the writer's order of modalities
             if key.endswith("/zarr.json") and key.count("/") == 1:
                 meta = self._json(key)
                 name = key.split("/")[0]
