@@ -200,3 +200,84 @@ def test_unknown_class_clutter_or_error(tmp_path):
 def test_missing_area_folder(tmp_path):
     with pytest.raises(IngestError, match="area folder missing"):
         ingest_area(tmp_path / "Area_9", tmp_path / "p.parquet", tmp_path / "r.csv")
+
+
+def _shift_s3dis(src, dst, dx, dy):
+    """Copy an S3DIS area with every point moved by (dx, dy), computed on the text's exact values."""
+    from indoornav.scenes.synthetic import format_points
+
+    for p in sorted(src.rglob("*.txt")):
+        a = np.loadtxt(p, ndmin=2)
+        q = dst / p.relative_to(src)
+        q.parent.mkdir(parents=True, exist_ok=True)
+        a[:, 0] += dx
+        a[:, 1] += dy
+        q.write_bytes(format_points(a[:, :3], a[:, 3:6].astype(np.int64)))
+
+
+def _shift_obj(src, dst, dx, dy):
+    """The same for a y-up OBJ: world (x, y, z) = obj (x, -z, y)."""
+    out = []
+    for line in src.read_text().splitlines():
+        if line.startswith("v "):
+            f = line.split()
+            x, y, z = (float(v) for v in f[1:4])
+            line = " ".join(["v", repr(x + dx), repr(y), repr(z - dy)] + f[4:])
+        out.append(line)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text("\n".join(out) + "\n")
+    mtl = src.with_suffix(".mtl")
+    if mtl.exists():
+        dst.with_suffix(".mtl").write_bytes(mtl.read_bytes())
+
+
+def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tmp_path):
+    """Georeferenced coordinates (a UTM-like 5e6 m offset) are re-centred on an area origin
+    stored in the metadata: same floor plan, same expert trajectories, same rendered depth."""
+    from indoornav.floorplan import FloorPlanParams, build_floorplan
+    from indoornav.io import read_parquet_metadata
+    from indoornav.rendering import CameraSpec, Renderer
+    from indoornav.scenes.meshes import convert_area_meshes
+    from indoornav.scenes.synthetic import SyntheticParams, generate_area, write_area
+    from indoornav.trajectories import generate_shard
+    from indoornav.mesh import load_mesh
+
+    p = SyntheticParams.from_config({"width_range": [12.0, 13.0], "depth_range": [9.0, 10.0], "density": 500.0})
+    area = generate_area("Area_8", seed=4, params=p)
+    write_area(area, tmp_path / "a" / "s3dis", tmp_path / "a" / "mesh", seed=4)
+    _shift_s3dis(tmp_path / "a" / "s3dis" / "Area_8", tmp_path / "b" / "s3dis" / "Area_8", 5e6, 5e6)
+    _shift_obj(tmp_path / "a" / "mesh" / "Area_8" / "3d" / "semantic.obj",
+               tmp_path / "b" / "mesh" / "Area_8" / "3d" / "semantic.obj", 5e6, 5e6)
+    plans, meshes, steps, paths = {}, {}, {}, {}
+    for k in "ab":
+        d = tmp_path / k
+        ingest_area(d / "s3dis" / "Area_8", d / "points.parquet", d / "rooms.csv")
+        convert_area_meshes([d / "mesh" / "Area_8" / "3d" / "semantic.obj"], d / "mesh.ply", d / "labels.parquet",
+                            rooms_csv=d / "rooms.csv", points=d / "points.parquet")
+        plans[k] = build_floorplan(d / "points.parquet", d / "rooms.csv", FloorPlanParams())
+        plans[k].save(d / "plan")
+        meshes[k] = load_mesh(d / "mesh.ply", d / "labels.parquet")
+        generate_shard(d / "plan", d / "traj" / "shard_000.parquet", "Area_8", "shard_000", seed=1,
+                       trajectories={"paths_per_area": 3, "n_shards": 1})
+        steps[k] = pq.read_table(d / "traj" / "shard_000.parquet").to_pandas()
+        paths[k] = pq.read_table(d / "traj" / "shard_000.paths.parquet").to_pandas()
+    assert read_parquet_metadata(tmp_path / "b" / "points.parquet")["world_origin"] == [5e6, 5e6, 0.0]
+    assert plans["b"].meta["world_origin"] == [5e6, 5e6, 0.0]
+    pa_ = pq.read_table(tmp_path / "a" / "points.parquet").to_pandas()
+    pb_ = pq.read_table(tmp_path / "b" / "points.parquet").to_pandas()
+    assert np.abs(pa_[["x", "y", "z"]].to_numpy() - pb_[["x", "y", "z"]].to_numpy()).max() <= 1e-6
+    # The same floor plan, cell for cell, in the same local frame.
+    assert plans["a"].origin == plans["b"].origin and np.array_equal(plans["a"].free, plans["b"].free)
+    assert (tmp_path / "a" / "plan" / "floorplan.png").read_bytes() == (tmp_path / "b" / "plan" / "floorplan.png").read_bytes()
+    # The same episodes: start, goal and geodesic distance (the planner's own paths vary from run to
+    # run on one plan, shifted or not: RRT-Connect on the current main).
+    assert len(steps["a"]) > 10 and (paths["a"].status == "ok").all()
+    cols = ["path_id", "start_x", "start_y", "start_yaw", "goal_x", "goal_y", "geodesic_m", "status"]
+    assert paths["a"][cols].equals(paths["b"][cols])
+    # The same renders at the same poses (mesh vertices agree to float32 precision).
+    assert np.abs(meshes["a"].vertices - meshes["b"].vertices).max() <= 1e-3
+    poses = steps["a"][["x", "y", "yaw"]].to_numpy()[::10][:8]
+    cam = CameraSpec(width=32, height=32)
+    da = Renderer(meshes["a"], cam, nthreads=1, floor_z=plans["a"].meta["floor_z"]).render(poses, ("depth",))["depth"]
+    db = Renderer(meshes["b"], cam, nthreads=1, floor_z=plans["b"].meta["floor_z"]).render(poses, ("depth",))["depth"]
+    assert (da > 0).mean() > 0.5 and np.abs(da - db).max() <= 2e-3

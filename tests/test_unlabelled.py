@@ -209,3 +209,29 @@ def test_unlabelled_to_scene_writes_the_stage_files(tmp_path, synthetic_points):
     before = (tmp_path / "scene" / "points.parquet").read_bytes()
     unlabelled_to_scene(tmp_path / "scan.ply", tmp_path / "scene", up="z")
     assert (tmp_path / "scene" / "points.parquet").read_bytes() == before  # deterministic
+
+
+def test_georeferenced_scan_keeps_millimetres(tmp_path, synthetic_points):
+    """A scan at a UTM-like offset (5e5 m east, 5e6 m north, 300 m up) gives the floor plan of
+    the scan at the origin: coordinates are re-centred in float64 before they become float32."""
+    xyz, rgb, cls = synthetic_points
+    params = FloorPlanParams()
+    write_ply(tmp_path / "local.ply", xyz, rgb)
+    write_ply(tmp_path / "utm.ply", xyz + np.array([5e5, 5e6, 300.0]), rgb)
+    plans = {}
+    for k in ("local", "utm"):
+        t, frame, _ = load_unlabelled(tmp_path / f"{k}.ply", up="z")
+        write_points(t, tmp_path / f"{k}.parquet", extra={"world_origin": frame.info["world_origin"]})
+        plans[k] = build_floorplan(tmp_path / f"{k}.parquet", None, params)
+        if k == "utm":
+            assert frame.info["world_origin"] == [5e5, 5e6, 0.0]
+            # frame.transform still maps the source's own coordinates.
+            back = (frame.transform[:3, :3] @ (xyz[:5] + [5e5, 5e6, 300.0]).T).T + frame.transform[:3, 3]
+            assert np.abs(back - np.stack([t.column(c).to_numpy()[:5] for c in "xyz"], 1)).max() < 1e-3
+    assert plans["utm"].meta["world_origin"] == [5e5, 5e6, 0.0]
+    assert plans["local"].origin == pytest.approx(plans["utm"].origin)
+    # (Not cell for cell: the seeded RANSAC sees float64 values rounded differently, so the
+    # detected tilt differs by a few hundredths of a degree.) Stored as float32 at 5e6 m the
+    # plan was stripes (IoU 0.08, issue 14).
+    r = floorplan_agreement(plans["local"], plans["utm"])
+    assert r["iou"] >= 0.97, r

@@ -41,7 +41,7 @@ import numpy as np
 import yaml
 
 from .classes import CLASS_COLORS, CLASS_ID, CLASSES, DEFAULT_IGNORED_CLASSES
-from .io import read_png, sha256_file, write_png_atomic, write_text_atomic
+from .io import read_parquet_metadata, read_png, sha256_file, write_png_atomic, write_text_atomic
 
 FREE_VALUE = 255
 BUSY_VALUE = 0
@@ -402,6 +402,8 @@ def build_floorplan(
         "source": points_path.name,
         "source_sha256": sha256_file(points_path),
         "n_points": int(pq.ParquetFile(points_path).metadata.num_rows),
+        # world = stored + world_origin (large coordinates are re-centred at ingest).
+        "world_origin": [float(v) for v in (read_parquet_metadata(points_path).get("world_origin") or [0.0, 0.0, 0.0])],
         "hole_size": float(params.hole_size),
         "min_points_used": min_points,
         **stats,

@@ -54,6 +54,7 @@ rule ingest_mesh:
     input:
         obj=area_mesh_obj,
         rooms="results/scenes/{area}/rooms.csv",
+        points="results/scenes/{area}/points.parquet",
     output:
         ply="results/scenes/{area}/mesh.ply",
         labels="results/scenes/{area}/mesh_labels.parquet",

@@ -12,9 +12,17 @@ from pathlib import Path
 from ..mesh import LabelledMesh, save_mesh
 
 
-def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None) -> dict:
-    """Parse each ``semantic.obj`` once, join them, cache as ``mesh.ply`` + ``mesh_labels.parquet``."""
+def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None, points=None) -> dict:
+    """Parse each ``semantic.obj`` once, join them, cache as ``mesh.ply`` + ``mesh_labels.parquet``.
+
+    ``points``: the area's ``points.parquet``, whose ``world_origin`` (large coordinates
+    re-centred at ingest) is subtracted from the vertices so that mesh and points agree."""
+    from ..io import read_parquet_metadata
     from .stanford2d3ds import read_room_map, read_semantic_obj
+
+    origin = None
+    if points is not None and Path(points).is_file():
+        origin = read_parquet_metadata(points).get("world_origin")
 
     paths = [obj_paths] if isinstance(obj_paths, (str, os.PathLike)) else list(obj_paths)
     room_map = read_room_map(rooms_csv) if rooms_csv is not None and Path(rooms_csv).is_file() else None
@@ -23,7 +31,7 @@ def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None) -> dict:
     for p in paths:
         if not Path(p).is_file():
             raise FileNotFoundError(f"{p}: mesh file missing; expected a 2D-3D-S semantic.obj (with semantic.mtl beside it)")
-        mesh, _ = read_semantic_obj(p, room_map=room_map)
+        mesh, _ = read_semantic_obj(p, room_map=room_map, origin=origin)
         if mesh.n_faces == 0:
             raise ValueError(f"{p}: no triangle found; expected an OBJ mesh with 'v' and 'f' lines (is it a mesh?)")
         if mesh.n_faces:
@@ -32,4 +40,4 @@ def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None) -> dict:
         parts.append(mesh)
     mesh = parts[0] if len(parts) == 1 else LabelledMesh.concatenate(parts)
     save_mesh(mesh, out_ply, out_labels)
-    return {"objs": [str(p) for p in paths], "n_vertices": int(len(mesh.vertices)), "n_faces": int(mesh.n_faces)}
+    return {"objs": [Path(p).name for p in paths], "world_origin": origin, "n_vertices": int(len(mesh.vertices)), "n_faces": int(mesh.n_faces)}

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..classes import CLASS_ALIASES, CLASS_ID, CLASSES, ROOM_TYPES, room_ids, split_room_name
 from ..io import atomic_path, write_text_atomic
+from . import frame as _frame
 
 log = logging.getLogger(__name__)
 
@@ -287,12 +288,34 @@ def _parse_options():
     return read, parse, conv
 
 
-def _fast_parse(blob: bytes):
+def pc_min(col) -> float:
+    import pyarrow.compute as pc
+
+    return float(pc.min(col).as_py())
+
+
+def pc_max(col) -> float:
+    import pyarrow.compute as pc
+
+    return float(pc.max(col).as_py())
+
+
+def pc_minmax(col) -> float:
+    """The largest magnitude in a numeric column."""
+    import pyarrow.compute as pc
+
+    mm = pc.min_max(col).as_py()
+    return max(abs(mm["min"] or 0.0), abs(mm["max"] or 0.0))
+
+
+def _fast_parse(blob: bytes, xyz_type: str = "float32"):
     """The table of clean text, or None when pyarrow refuses it or a value is out of range."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
     read, parse, conv = _parse_options()
+    if xyz_type != "float32":
+        conv.column_types = {**conv.column_types, **{c: getattr(pa, xyz_type)() for c in "xyz"}}
     try:
         t = pcsv.read_csv(io.BytesIO(blob), read_options=read, parse_options=parse, convert_options=conv)
     except (pa.ArrowInvalid, pa.ArrowTypeError):
@@ -362,6 +385,11 @@ def read_room(
         t = _fast_parse(b"".join(bufs))
         if t is None:  # cannot happen: every line was checked
             raise IngestError(f"{room_dir}: could not be parsed as 'x y z r g b' lines")
+    if max(abs(pc_minmax(t.column(c))) for c in "xyz") >= _frame.LARGE:
+        # Georeferenced coordinates: float32 would keep 0.5 m steps at 5e6 m; read them again in float64.
+        t64 = _fast_parse(b"".join(bufs), xyz_type="float64")
+        if t64 is not None and t64.num_rows == t.num_rows:
+            t = t64
     counts = [b.count(b"\n") for b in bufs]
     if t.num_rows != sum(counts):
         # A line pyarrow read differently from our newline count (should not happen).
@@ -401,14 +429,39 @@ def ingest_area(
     )
     import json
 
-    meta = {"area": area_dir.name, "source": str(area_dir), "classes": list(CLASSES), "versions": versions()}
-    schema = schema.with_metadata({b"indoornav": json.dumps(meta, sort_keys=True).encode()})
     n_points = 0
     inst = 1
     instances = []
     # Parse room k+1 in a worker thread while room k is written: pyarrow releases the GIL in
     # both, so reading, parsing and encoding overlap.
     from concurrent.futures import ThreadPoolExecutor
+
+    dropped: dict[str, int] = {}
+    with ThreadPoolExecutor(max_workers=1) as pool0:
+        first = pool0.submit(read_room, rooms[0], ids[rooms[0].name], inst, unknown_classes, warn, strict, dropped).result()
+    # The area origin (large coordinates only): from the first room, in float64.
+    t0 = first[0]
+    origin = _frame.choose_origin([pc_min(t0.column(c)) for c in "xyz"], [pc_max(t0.column(c)) for c in "xyz"])
+    meta = {"area": area_dir.name, "source": area_dir.name, "classes": list(CLASSES), "versions": versions(),
+            "world_origin": list(origin)}
+    schema = schema.with_metadata({b"indoornav": json.dumps(meta, sort_keys=True).encode()})
+
+    def local(t, room):
+        if _frame.is_zero(origin) and t.schema.field("x").type == pa.float32():
+            if max(pc_minmax(t.column(c)) for c in "xyz") >= _frame.LARGE:
+                raise IngestError(
+                    f"{room}: coordinates beyond {_frame.LARGE:,.0f} m while the area's first room "
+                    f"({rooms[0].name}) is near 0; an area must fit within {_frame.LARGE:,.0f} m"
+                )
+            return t
+        for j, c in enumerate("xyz"):
+            v = t.column(c).to_numpy().astype(np.float64) - origin[j]
+            try:
+                _frame.check_local(v, origin, str(room))
+            except ValueError as e:
+                raise IngestError(str(e)) from None
+            t = t.set_column(t.schema.get_field_index(c), c, pa.array(v.astype(np.float32)))
+        return t
 
     with atomic_path(points_out) as tmp, ThreadPoolExecutor(max_workers=1) as pool:
         with pq.ParquetWriter(
@@ -419,17 +472,15 @@ def ingest_area(
             write_statistics=False,
             column_encoding={"x": "BYTE_STREAM_SPLIT", "y": "BYTE_STREAM_SPLIT", "z": "BYTE_STREAM_SPLIT"},
         ) as w:
-            dropped: dict[str, int] = {}
-            fut = pool.submit(read_room, rooms[0], ids[rooms[0].name], inst, unknown_classes, warn, strict, dropped)
             for k, r in enumerate(rooms):
-                t, inst_next, anns = fut.result()
+                t, inst_next, anns = first if k == 0 else fut.result()
                 if k + 1 < len(rooms):
                     nr = rooms[k + 1]
                     fut = pool.submit(read_room, nr, ids[nr.name], inst_next, unknown_classes, warn, strict, dropped)
                 for j, a in enumerate(anns):
                     instances.append((inst + j, a.cls_name, a.index, r.name))
                 inst = inst_next
-                w.write_table(t.cast(schema), row_group_size=max(t.num_rows, 1))
+                w.write_table(local(t, r).cast(schema), row_group_size=max(t.num_rows, 1))
                 n_points += t.num_rows
                 if progress:
                     progress(r.name, t.num_rows)
@@ -444,4 +495,5 @@ def ingest_area(
         "n_rooms": len(rooms),
         "n_instances": inst - 1,
         "dropped_lines": {str(Path(k).relative_to(area_dir)): v for k, v in sorted(dropped.items())},
+        "world_origin": list(origin),
     }

@@ -473,8 +473,13 @@ def read_semantic_obj(
     area_name: str | None = None,
     room_map: Mapping[str, int] | None = None,
     warn: Callable[[str], None] | None = None,
+    origin=None,
 ):
     """A 2D-3D-S ``semantic.obj`` as a :class:`LabelledMesh` in the world frame, and its rooms.
+
+    ``origin``: the area origin subtracted (in float64, before the float32 mesh) from every
+    vertex: a 3-sequence, ``"auto"`` (:func:`indoornav.scenes.frame.origin_of` the vertices;
+    then ``mesh.origin`` holds it) or None (no shift).
 
     Returns ``(mesh, rooms)`` where ``rooms`` is a DataFrame (id, name, type) of the rooms
     the mesh names (with ``room_map``: the map's rooms that occur, plus none invented).
@@ -547,6 +552,15 @@ def read_semantic_obj(
     tm = np.where(no_mat, n_mat, raw.tri_material)
     f_cls, f_room, f_inst = m_cls[tm], m_room[tm], m_inst[tm]
     verts = obj_to_world(raw.vertices, is_area_5b(area_name, obj_path))
+    if isinstance(origin, str) and origin == "auto":
+        from .frame import origin_of
+
+        origin = origin_of(verts)
+    if origin is not None:
+        from .frame import check_local
+
+        verts = np.asarray(verts, np.float64) - np.asarray(origin, np.float64)[None, :]
+        check_local(verts, origin, str(obj_path))
     colors = _vertex_colors(raw, f_cls)
     mesh = LabelledMesh(
         vertices=verts.astype(np.float32),
@@ -556,6 +570,7 @@ def read_semantic_obj(
         face_instance=f_inst,
         face_room=f_room,
     )
+    mesh.origin = tuple(float(v) for v in origin) if origin is not None else None  # type: ignore[attr-defined]
     present = sorted({int(r) for r in np.unique(f_room) if r > 0})
     inv = {v: k for k, v in ids.items()}
     rows = [(rid, inv[rid], split_room_name(inv[rid])[0]) for rid in present if rid in inv]
@@ -873,13 +888,16 @@ def mesh_to_scene(
 
     out_dir = Path(out_dir)
     room_map = read_room_map(rooms_csv) if rooms_csv is not None and Path(rooms_csv).is_file() else None
-    mesh, rooms = read_semantic_obj(obj_path, area_name=area_name, room_map=room_map)
+    mesh, rooms = read_semantic_obj(obj_path, area_name=area_name, room_map=room_map, origin="auto")
+    raw_origin = getattr(mesh, "origin", None)
     save_mesh(mesh, out_dir / "mesh.ply", out_dir / "mesh_labels.parquet")
     write_text_atomic(out_dir / "rooms.csv", rooms.to_csv(index=False))
     s = derive_seed(seed, area_name or Path(obj_path).parent.parent.name, "mesh_points")
     pts = sample_mesh_points(mesh, density_per_m2, s, where="scenes.per_area.<area>.density")
     write_points(
-        pts, out_dir / "points.parquet", seed=s, extra={"source": Path(obj_path).name, "density_per_m2": density_per_m2}
+        pts, out_dir / "points.parquet", seed=s,
+        extra={"source": Path(obj_path).name, "density_per_m2": density_per_m2,
+               "world_origin": list(raw_origin) if raw_origin is not None else [0.0, 0.0, 0.0]},
     )
     return {"n_faces": int(mesh.n_faces), "n_points": int(pts.num_rows), "n_rooms": int(len(rooms))}
 

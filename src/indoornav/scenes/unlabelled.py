@@ -461,7 +461,13 @@ def load_unlabelled(
 
     from .stanford2d3ds import sample_mesh_points
 
+    from .frame import origin_of
+
     scan = read_scan(path)
+    # Georeferenced scans (UTM-like 5e5 / 5e6 m): re-centred in float64 before anything is float32.
+    origin = np.asarray(origin_of(scan.xyz), np.float64)
+    if origin.any():
+        scan.xyz = scan.xyz - origin[None, :]
     mesh = None
     if scan.triangles is not None:
         if len(scan.triangles) == 0:
@@ -510,6 +516,12 @@ def load_unlabelled(
         }
     )
     frame.info.update({"source": Path(path).name, "n_points": n, "n_floor": int((cls == CLASS_ID["floor"]).sum())})
+    if origin.any():
+        # frame.transform maps the source's own coordinates: p_out = R (p - origin) + t.
+        S = np.eye(4)
+        S[:3, 3] = -origin
+        frame.transform = frame.transform @ S
+    frame.info["world_origin"] = origin.tolist()
     return table, frame, mesh
 
 
@@ -534,7 +546,7 @@ def unlabelled_to_scene(
         table,
         out_dir / "points.parquet",
         seed=seed,
-        extra={"source": Path(path).name, "frame": frame.transform.tolist()},
+        extra={"source": Path(path).name, "frame": frame.transform.tolist(), "world_origin": frame.info["world_origin"]},
     )
     write_text_atomic(out_dir / "rooms.csv", "id,name,type\n")
     if mesh is None and reconstruct:
