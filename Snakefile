@@ -22,6 +22,7 @@ include: "workflow/rules/evaluation.smk"
 localrules:
     all,
     floorplan_check,
+    floorplan_preview,
     trajectories_preview,
     render_strip,
     render_summary,

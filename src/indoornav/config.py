@@ -126,7 +126,20 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
         key = ".".join(str(p) for p in e.absolute_path) or "(top level)"
         raise ConfigError(f"{where}: config key '{key}': {e.message}")
     _check_semantics(config, where)
+    canonical = _sorted_keys(config)
+    config.clear()  # in place: the Snakefile's ``config`` object stays the same object
+    config.update(canonical)
     return config
+
+
+def _sorted_keys(obj: Any) -> Any:
+    """Mappings with their keys sorted, at every depth. Snakemake compares a job's params by
+    ``repr``, so without this a config file whose keys were only reordered would rerun jobs."""
+    if isinstance(obj, dict):
+        return {k: _sorted_keys(obj[k]) for k in sorted(obj, key=str)}
+    if isinstance(obj, list):
+        return [_sorted_keys(v) for v in obj]
+    return obj
 
 
 def _near(name: str, names: Iterable[str]) -> str:

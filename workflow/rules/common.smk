@@ -21,6 +21,17 @@ wildcard_constraints:
     model="|".join(MODELS) if MODELS else "NONE",
 
 
+def picked(section, keep=None, drop=()):
+    """The keys of a config section that a job reads. Params carry exactly these, so an edit
+    of another key of the section reruns nothing (Snakemake reruns a job whose params changed).
+    """
+    return {
+        k: v
+        for k, v in (section or {}).items()
+        if (keep is None or k in keep) and k not in drop
+    }
+
+
 def area_source(area):
     """(source, root, mesh_root) of an area: per_area overrides, else the scenes defaults."""
     sc = config["scenes"]

@@ -8,12 +8,6 @@ rule floorplan:
         png="results/floorplans/{area}/floorplan.png",
         rooms="results/floorplans/{area}/rooms.png",
         doors="results/floorplans/{area}/doors.png",
-        preview=report(
-            "results/floorplans/{area}/preview.png",
-            caption="../report/floorplan.rst",
-            category="Floor plans",
-            labels={"area": "{area}"},
-        ),
     log:
         "logs/floorplans/{area}.log",
     benchmark:
@@ -27,8 +21,39 @@ rule floorplan:
         mem_mb=6000,
         runtime=15,
     params:
-        floorplan=config["floorplan"],
+        # the keys the floor plan reads (the picture's scale is the preview rule's)
+        floorplan=picked(config["floorplan"], drop=("preview_scale",)),
         robot_height=config["robot"]["height"],
+    script:
+        "../scripts/floorplan.py"
+
+
+rule floorplan_preview:
+    """The floor plan as a picture: rooms tinted and named, busy black, doors brown (paper Fig. 3)."""
+    input:
+        yaml="results/floorplans/{area}/floorplan.yaml",
+        png="results/floorplans/{area}/floorplan.png",
+        rooms="results/floorplans/{area}/rooms.png",
+        doors="results/floorplans/{area}/doors.png",
+    output:
+        report(
+            "results/floorplans/{area}/preview.png",
+            caption="../report/floorplan.rst",
+            category="Floor plans",
+            labels={"area": "{area}"},
+        ),
+    log:
+        "logs/floorplans/{area}.preview.log",
+    wildcard_constraints:
+        area=NOT_MAP_AREAS,
+    conda:
+        "../envs/indoornav.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=5,
+    params:
+        scale=config["floorplan"]["preview_scale"],
     script:
         "../scripts/floorplan.py"
 

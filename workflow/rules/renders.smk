@@ -92,11 +92,11 @@ rule render_strip:
         "../scripts/render.py"
 
 
-# The default target renders config default_datasets (else every dataset variant).
+# The default target renders config default_datasets (an empty list: none).
 EXTRA_TARGETS.append(
     lambda: [
         f
-        for d in (config.get("default_datasets") or DATASETS)
+        for d in config["default_datasets"]
         for f in [f"results/renders/{d}/summary.json"]
         + [f"results/renders/{d}/{a}/strip.png" for a in AREAS]
     ]

@@ -26,9 +26,10 @@ rule trajectories:
         mem_mb=3000,
         runtime=30,
     params:
+        # what the expert reads: not the preview's keys, not the robot's height or camera
         seed=config["seed"],
-        trajectories=config["trajectories"],
-        robot=config["robot"],
+        trajectories=picked(config["trajectories"], drop=("preview_paths",)),
+        robot=picked(config["robot"], keep=("radius",)),
         actions=config["actions"],
     script:
         "../scripts/trajectories.py"
@@ -57,7 +58,7 @@ rule trajectories_preview:
         mem_mb=1000,
         runtime=5,
     params:
-        n_paths=config["trajectories"].get("preview_paths", 6),
+        n_paths=config["trajectories"]["preview_paths"],
     script:
         "../scripts/trajectories.py"
 

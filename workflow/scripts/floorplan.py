@@ -1,14 +1,18 @@
+"""Snakemake adapter for the rules `floorplan` and `floorplan_preview`."""
+
 from pathlib import Path
 
-from indoornav.floorplan import make_floorplan
+from indoornav.floorplan import FloorPlan, make_floorplan, save_preview
 from indoornav.logs import setup_logging
 
 setup_logging(snakemake.log[0])
-make_floorplan(
-    snakemake.input.points,
-    snakemake.input.rooms,
-    Path(snakemake.output.yaml).parent,
-    snakemake.params.floorplan,
-    snakemake.params.robot_height,
-    preview=snakemake.output.preview,
-)
+if snakemake.rule == "floorplan_preview":
+    save_preview(FloorPlan.load(Path(snakemake.input.yaml).parent), snakemake.output[0], scale=int(snakemake.params.scale))
+else:
+    make_floorplan(
+        snakemake.input.points,
+        snakemake.input.rooms,
+        Path(snakemake.output.yaml).parent,
+        snakemake.params.floorplan,
+        snakemake.params.robot_height,
+    )
