@@ -447,7 +447,7 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = found[0]
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1500,1150",
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1500,1400",
               "--force-device-scale-factor=1"):
         opts.add_argument(a)
     driver = webdriver.Chrome(service=Service(found[1]), options=opts)
@@ -509,6 +509,7 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
             slider.send_keys(Keys.RIGHT)
         wait.until(lambda d: d.execute_script("return !state.loading && state.frame === 3"))
         shot = tmp_path / "serve.png"
+        driver.execute_script("window.scrollTo(0, 0)")
         driver.save_screenshot(str(shot))
         keep = os.environ.get("INDOORNAV_SCREENSHOT")
         if keep:
@@ -528,6 +529,9 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
         nx, ny, *_ = cmap.nearest_valid(xs, ys)
         assert np.allclose([float(driver.find_element(By.ID, "nearest").get_attribute("data-x")),
                             float(driver.find_element(By.ID, "nearest").get_attribute("data-y"))], [nx, ny])
+        assert driver.find_element(By.ID, "rejected").get_attribute("visibility") == "visible"
+        assert driver.find_element(By.ID, "path").get_attribute("points")  # the last path stays
+        driver.execute_script("window.scrollTo(0, 0)")
         driver.save_screenshot(str(tmp_path / "serve_wall.png"))
         if keep:
             shutil.copyfile(tmp_path / "serve_wall.png", str(Path(keep).with_name(Path(keep).stem + "_wall.png")))

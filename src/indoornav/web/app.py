@@ -640,6 +640,17 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
     return app
 
 
+# Imported once by the fork server, so that a plan's child starts with them (an import that
+# fails is skipped by multiprocessing). Nothing here draws an OMPL random number.
+PRELOAD = ["indoornav.trajectories", "indoornav.planning", "indoornav.floorplan", "indoornav.io", "ompl.base",
+           "ompl.geometric", "ompl.util", "numpy", "pandas", "pyarrow", "pyarrow.parquet", "scipy.ndimage",
+           "scipy.sparse", "scipy.sparse.csgraph", "cv2", "yaml"]
+
+
+def _noop() -> None:
+    return None
+
+
 def _plan_in_child(kwargs: dict[str, Any]) -> dict[str, Any]:
     from ..trajectories import plan_single
 
@@ -647,31 +658,34 @@ def _plan_in_child(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in info.items()}
 
 
+def _child_main(kwargs: dict[str, Any], conn) -> None:
+    try:
+        res: tuple[str, Any] = ("ok", _plan_in_child(kwargs))
+    except BaseException as e:  # sent back, raised in the server
+        res = ("err", e)
+    try:
+        conn.send(res)
+    except Exception as e:  # an exception that does not pickle
+        conn.send(("err", RuntimeError(f"{type(res[1]).__name__}: {res[1]} ({e})")))
+    finally:
+        conn.close()
+
+
 class PlanPool:
     """Runs each ``plan_single`` in a fresh process, as ``indoornav plan`` does.
 
     OMPL takes its seed once per process (:func:`indoornav.planning.seed_ompl`), so a plan in a
     long-lived server would draw other random numbers than the CLI and give another path for
-    the same arguments. A child per plan (forked from a preloaded fork server: no import cost,
-    and no fork of this threaded process) gives the CLI's bytes; a crash in OMPL kills the
-    child, not the server.
+    the same arguments. A child per plan (forked from a fork server that imported
+    :data:`PRELOAD` once: no import cost, and no fork of this threaded process) gives the CLI's
+    bytes; a crash or a hang there (killed after ``timeout_s``) leaves the server up. No child
+    outlives its plan, so nothing lingers when the server is killed.
     """
 
-    def __init__(self) -> None:
-        self._pool = None
+    def __init__(self, timeout_s: float = 300.0) -> None:
+        self.timeout_s = float(timeout_s)
+        self._ctx = None
         self._lock = threading.Lock()
-
-    def _executor(self):
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with self._lock:
-            if self._pool is None:
-                ctx = mp.get_context("forkserver")
-                ctx.set_forkserver_preload(["indoornav.trajectories", "indoornav.floorplan", "ompl.base",
-                                            "ompl.geometric", "ompl.util", "pyarrow.parquet", "cv2"])
-                self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, max_tasks_per_child=1)
-            return self._pool
 
     @staticmethod
     def _main_importable() -> bool:
@@ -682,24 +696,48 @@ class PlanPool:
         f = getattr(main, "__file__", None)
         return getattr(main, "__spec__", None) is not None or (f is not None and Path(f).is_file())
 
-    def plan(self, kwargs: dict[str, Any]) -> dict[str, Any]:
-        from concurrent.futures.process import BrokenProcessPool
+    def _context(self):
+        import multiprocessing as mp
 
+        with self._lock:
+            if self._ctx is None:
+                ctx = mp.get_context("forkserver")
+                ctx.set_forkserver_preload(PRELOAD)
+                self._ctx = ctx
+            return self._ctx
+
+    def warm(self) -> None:
+        """Start the fork server (it imports OMPL, pandas, ...) before the first click needs it."""
+        if self._main_importable():
+            try:
+                p = self._context().Process(target=_noop, daemon=True)
+                p.start()
+                p.join()
+            except Exception:  # the first plan reports it
+                log.exception("starting the planning process failed")
+
+    def plan(self, kwargs: dict[str, Any]) -> dict[str, Any]:
         if not self._main_importable():  # pragma: no cover - python - <<EOF, notebooks
             with self._lock:
                 return _plan_in_child(kwargs)
+        ctx = self._context()
+        r, w = ctx.Pipe(duplex=False)
+        p = ctx.Process(target=_child_main, args=(kwargs, w), name="indoornav-plan", daemon=True)
+        p.start()
+        w.close()
         try:
-            return self._executor().submit(_plan_in_child, kwargs).result()
-        except BrokenProcessPool:
-            with self._lock:
-                self._pool = None
-            raise RuntimeError("the planning process died (see the server's log); the server goes on") from None
-
-    def shutdown(self) -> None:
-        with self._lock:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True, cancel_futures=True)
-                self._pool = None
+            if not r.poll(self.timeout_s):
+                p.kill()
+                raise RuntimeError(f"planning took over {self.timeout_s:g} s and was stopped")
+            status, value = r.recv()
+        except EOFError:
+            raise RuntimeError(f"the planning process died (exit code {p.exitcode}); the server goes on") from None
+        finally:
+            r.close()
+            p.join(10)
+        if status == "err":
+            raise value
+        return value
 
 
 def _prune(d: Path, max_saved: int, keep: str) -> None:
@@ -733,6 +771,7 @@ def serve(results: str | Path = "results", config: dict[str, Any] | None = None,
     import sys
 
     app = create_app(results, config, area, dataset, config_path, host=host)
+    threading.Thread(target=app.extensions["indoornav"]["planner"].warm, name="warm-planner", daemon=True).start()
     try:
         srv = make_server(app, host, port)
     except OSError as e:
@@ -743,11 +782,19 @@ def serve(results: str | Path = "results", config: dict[str, Any] | None = None,
     if host not in LOOPBACK:
         print(f"indoornav serve: listening on {host}: every machine that reaches it can plan and read the "
               "results", file=sys.stderr, flush=True)
+    import signal
+
+    def _stop(signum, frame):  # SIGTERM stops as Ctrl-C does: the socket is closed
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, _stop)
+    except ValueError:  # not the main thread
+        pass
     try:
         srv.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
         srv.server_close()
-        app.extensions["indoornav"]["planner"].shutdown()
     return 0

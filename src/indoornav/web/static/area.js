@@ -40,15 +40,30 @@ function heading(lineId, yaw, len) {
   l.setAttribute("y2", (-len * Math.sin(yaw)).toFixed(2));
 }
 
-function message(text, nearest) {
+function message(text, nearest, rejected) {
+  // `rejected`: the point that was refused (world metres), linked to the nearest valid one
   const box = $("message");
   box.textContent = text;
   show(box, !!text);
+  const link = $("rejected-link");
   if (nearest && nearest.x !== undefined) {
     place("nearest", nearest.x, nearest.y);
-    $("nearest-label").textContent = `nearest valid point (${nearest.x.toFixed(2)}, ${nearest.y.toFixed(2)}) m`;
+    const label = $("nearest-label");
+    label.textContent = `nearest valid point (${nearest.x.toFixed(2)}, ${nearest.y.toFixed(2)}) m`;
+    // the label goes on the side of the marker that has room for it
+    const right = toSvg(nearest.x, nearest.y)[0] < state.meta.width * state.meta.scale - 240;
+    label.setAttribute("x", right ? 11 : -11);
+    label.setAttribute("text-anchor", right ? "start" : "end");
+    if (rejected) {
+      place("rejected", rejected[0], rejected[1]);
+      const [ax, ay] = toSvg(rejected[0], rejected[1]), [bx, by] = toSvg(nearest.x, nearest.y);
+      link.setAttribute("x1", ax); link.setAttribute("y1", ay); link.setAttribute("x2", bx); link.setAttribute("y2", by);
+      link.setAttribute("visibility", "visible");
+    } else {
+      hide("rejected"); link.setAttribute("visibility", "hidden");
+    }
   } else {
-    hide("nearest");
+    hide("nearest"); hide("rejected"); link.setAttribute("visibility", "hidden");
   }
 }
 
@@ -106,7 +121,7 @@ async function onClick(ev) {
   const [code, doc] = await post(api + "/check", { what, point: { x, y } });
   if (code !== 200) {
     // the last path stays on screen; the message and the nearest valid point are added
-    message(doc.error || "error " + code, doc.nearest);
+    message(doc.error || "error " + code, doc.nearest, [x, y]);
     $("message").dataset.spec = doc.spec || "";
     setHint(`that ${what} is not valid: click another ${what}`);
     return;
@@ -175,7 +190,7 @@ function drawResult(doc) {
   $("cli").textContent = doc.cli;
   show($("result"), true);
   if (doc.status !== "ok") {
-    message(doc.message, doc.nearest);
+    message(doc.message, doc.nearest, doc.status === "unreachable" ? doc.goal : null);
     setHint(doc.status + ": click a new start");
   } else {
     message("");
