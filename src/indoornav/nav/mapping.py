@@ -1,0 +1,386 @@
+"""The map a robot builds online from depth and pose, a grid planner on it, egocentric crops.
+
+:class:`EgoMap` is an allocentric grid (``cell`` metres, default 0.1 m) on a canvas around the
+episode's start and goal (the robot knows both: PointNav's GPS+compass; it does not know the
+building). Each depth frame is back-projected with the camera intrinsics and the pose:
+points between ``obstacle_min_z`` above the floor and the robot's height mark their cell
+*occupied*, floor points mark theirs *explored* (free). A FORWARD that did not move the robot
+(a collision, known from the unchanged GPS reading) marks the cells ahead as occupied.
+Unknown cells count as free for planning (optimistic, as in CMP and Active Neural SLAM).
+
+:meth:`EgoMap.cost_to_go` is the geodesic distance (metres) to the goal over the map with
+occupied cells inflated by the robot radius (8-connected Dijkstra, SciPy's csgraph).
+:meth:`EgoMap.features` gives the policy's egocentric input: for each scale (0.1 m and 0.4 m
+cells by default) a ``size`` x ``size`` crop centred on the robot, rotated so that its heading
+points up, with channels occupied, explored, goal and relative cost-to-go.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+N_MAP_CHANNELS = 4  # occupied, explored, goal, relative cost-to-go
+MAP_CHANNELS = ("occupied", "explored", "goal", "cost_to_go")
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    cell: float = 0.1  # metres per cell of the allocentric map
+    scales: tuple[int, ...] = (1, 4)  # crop cell = cell * scale
+    size: int = 32  # crop side (cells)
+    margin: float = 8.0  # canvas margin round the start and goal (metres)
+    obstacle_min_z: float = 0.1  # points this high above the floor are obstacles...
+    robot_height: float = 1.0  # ...up to the robot's height
+    radius: float = 0.23  # inflation for planning (robot radius + margin)
+    max_depth: float = 10.0
+    plan_pool: int = 2  # the planner grid pools plan_pool x plan_pool map cells (traversable if any is; walls inflated by the radius stay closed)
+    replan_every: int = 16  # steps between cost-to-go updates while the map changes (sooner when the route is blocked)
+
+    @staticmethod
+    def from_config(mcfg: dict, robot: dict | None = None, margin: float = 0.05) -> "MapSpec":
+        robot = robot or {}
+        m = dict(mcfg.get("map") or {})
+        return MapSpec(
+            cell=float(m.get("cell_m", 0.1)),
+            scales=tuple(int(s) for s in m.get("scales", (1, 4))),
+            size=int(m.get("size", 32)),
+            margin=float(m.get("canvas_margin_m", 8.0)),
+            obstacle_min_z=float(m.get("obstacle_min_z", 0.1)),
+            robot_height=float(robot.get("height", 1.0)),
+            radius=float(robot.get("radius", 0.18)) + float(margin),
+            max_depth=float(mcfg.get("max_depth", 10.0)),
+            replan_every=int(m.get("replan_every", 16)),
+            plan_pool=int(m.get("plan_pool", 2)),
+        )
+
+
+class GridGraph:
+    """8-connected grid graph of fixed shape; per query only the edge weights change."""
+
+    def __init__(self, shape: tuple[int, int], cell: float):
+        from scipy.sparse import csr_matrix
+
+        H, W = shape
+        idx = np.arange(H * W).reshape(H, W)
+        src, dst, w = [], [], []
+        for dr, dc, c in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2))):
+            c0, c1 = (0, W - dc) if dc >= 0 else (-dc, W)
+            a = idx[0 : H - dr, c0:c1].ravel()
+            b = idx[dr:H, c0 + dc : c1 + dc].ravel()
+            src += [a, b]
+            dst += [b, a]
+            w += [np.full(len(a), c * cell)] * 2
+        self.src = np.concatenate(src)
+        self.dst = np.concatenate(dst)
+        self.w = np.concatenate(w)
+        m = csr_matrix((np.arange(1, len(self.w) + 1, dtype=np.float64), (self.src, self.dst)), shape=(H * W, H * W))
+        self._order = m.data.astype(np.int64) - 1  # csr position -> edge
+        self._indptr, self._indices = m.indptr, m.indices
+        self._rows = np.repeat(np.arange(H * W), np.diff(m.indptr))
+        self.shape = (H, W)
+
+    def distances(self, free: np.ndarray, source: int) -> np.ndarray:
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        f = free.ravel()
+        e = self._order
+        ok = f[self.src[e]] & f[self.dst[e]]
+        keep = ok
+        H, W = self.shape
+        rows = self._rows
+        counts = np.bincount(rows[keep], minlength=H * W)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        data = self.w[e]
+        g = csr_matrix((data[keep], self._indices[keep], indptr), shape=(H * W, H * W))
+        d = dijkstra(g, directed=True, indices=int(source))
+        return d.reshape(H, W)
+
+
+class EgoMap:
+    """Occupancy / explored grid of one episode, built from depth frames and poses."""
+
+    def __init__(self, spec: MapSpec, start_xy, goal_xy, camera, floor_z: float = 0.0, graph_cache: dict | None = None):
+        self.spec = spec
+        c = spec.cell
+        q = max(spec.scales)
+        lo = np.minimum(start_xy, goal_xy) - spec.margin
+        hi = np.maximum(start_xy, goal_xy) + spec.margin
+        W = int(math.ceil((hi[0] - lo[0]) / c / q)) * q
+        H = int(math.ceil((hi[1] - lo[1]) / c / q)) * q
+        self.x0, self.y1 = float(lo[0]), float(lo[1] + H * c)  # top-left corner: row 0 is the top (max y)
+        self.shape = (H, W)
+        self.occupied = np.zeros((H, W), bool)
+        self.explored = np.zeros((H, W), bool)
+        self.goal = (float(goal_xy[0]), float(goal_xy[1]))
+        self.camera = camera
+        self.floor_z = float(floor_z)
+        W_img, H_img = int(camera.width), int(camera.height)
+        u, v = np.meshgrid(np.arange(W_img), np.arange(H_img))
+        self._a = ((u - camera.cx) / camera.fx).ravel()  # right
+        self._b = ((v - camera.cy) / camera.fy).ravel()  # down
+        self._cost: np.ndarray | None = None
+        self._cost_step = -10**9
+        self._dirty = True
+        self.steps = 0
+        self._version = 0
+        self._trav: np.ndarray | None = None
+        self._trav_version = -1
+        cache = graph_cache if graph_cache is not None else {}
+        p = spec.plan_pool
+        if H % p or W % p:
+            raise ValueError(f"map.plan_pool = {p} must divide the map's scales ({spec.scales})")
+        key = (H // p, W // p, c * p)
+        if key not in cache:
+            if len(cache) > 8:
+                cache.clear()
+            cache[key] = GridGraph((H // p, W // p), c * p)
+        self._graph = cache[key]
+        gr, gc = self.cell_of(*self.goal)
+        self._goal_rc = (int(np.clip(gr, 0, H - 1)), int(np.clip(gc, 0, W - 1)))
+
+    # -- geometry ----------------------------------------------------------------------
+    def cell_of(self, x, y):
+        c = self.spec.cell
+        col = np.floor((np.asarray(x, np.float64) - self.x0) / c).astype(np.int64)
+        row = np.floor((self.y1 - np.asarray(y, np.float64)) / c).astype(np.int64)
+        return row, col
+
+    def _mark(self, grid: np.ndarray, x, y) -> bool:
+        r, c = self.cell_of(x, y)
+        H, W = self.shape
+        ok = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+        r, c = r[ok], c[ok]
+        new = bool((~grid[r, c]).any()) if len(r) else False
+        grid[r, c] = True
+        if new and grid is self.occupied:
+            self._version += 1
+        return new
+
+    # -- updates -----------------------------------------------------------------------
+    def integrate(self, depth_mm: np.ndarray, pose) -> None:
+        """Add one depth frame (uint16 mm, 0 = no hit) seen from ``pose`` (x, y, yaw)."""
+        x, y, yaw = (float(v) for v in pose)
+        z = np.asarray(depth_mm, np.float64).ravel() / 1000.0
+        hit = (z > 0) & (z <= self.spec.max_depth)
+        z, a, b = z[hit], self._a[hit], self._b[hit]
+        h = float(self.camera.height_m) - b * z  # height above the floor
+        fwd = (math.cos(yaw), math.sin(yaw))
+        right = (math.sin(yaw), -math.cos(yaw))
+        px = x + z * fwd[0] + a * z * right[0]
+        py = y + z * fwd[1] + a * z * right[1]
+        obst = (h >= self.spec.obstacle_min_z) & (h <= self.spec.robot_height)
+        floor = h < self.spec.obstacle_min_z
+        if self._mark(self.occupied, px[obst], py[obst]):
+            self._dirty = True
+        self._mark(self.explored, px[floor], py[floor])
+        self._mark(self.explored, np.array([x]), np.array([y]))
+        self.steps += 1
+
+    def collision(self, pose, step: float) -> None:
+        """A FORWARD from ``pose`` was blocked: the cells just ahead hold an obstacle."""
+        x, y, yaw = (float(v) for v in pose)
+        d = step + self.spec.radius * 0.5
+        ts = np.linspace(-0.15, 0.15, 5)
+        px = x + d * math.cos(yaw) - ts * math.sin(yaw)
+        py = y + d * math.sin(yaw) + ts * math.cos(yaw)
+        if self._mark(self.occupied, px, py):
+            self._dirty = True
+            self._cost_step = -10**9  # replan at once: the way ahead is blocked
+
+    # -- planning ----------------------------------------------------------------------
+    def traversable(self) -> np.ndarray:
+        if self._trav is not None and self._trav_version == self._version:
+            return self._trav
+        import cv2
+
+        k = int(math.ceil(self.spec.radius / self.spec.cell))
+        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+        infl = cv2.dilate(self.occupied.astype(np.uint8), ker) > 0
+        free = ~infl
+        gr, gc = self._goal_rc
+        free[max(0, gr - 1) : gr + 2, max(0, gc - 1) : gc + 2] = True
+        self._trav, self._trav_version = free, self._version
+        return free
+
+    def cost_to_go(self, xy=None, force: bool = False) -> np.ndarray:
+        """Geodesic distance (m) to the goal on the inflated map (unknown = free), cached.
+
+        Recomputed when new obstacles block the cached route ahead of ``xy`` (the descent of
+        the cached field over the next ``4 m``), after a collision, or every ``replan_every``
+        steps while the map has changed."""
+        need = self._cost is None or force
+        if not need and self._dirty:
+            need = self.steps - self._cost_step >= self.spec.replan_every
+            if not need and xy is not None:
+                need = self._route_blocked(float(xy[0]), float(xy[1]))
+        if need:
+            p = self.spec.plan_pool
+            free = self.traversable()
+            H, W = self.shape
+            if p > 1:
+                free = free.reshape(H // p, p, W // p, p).any(axis=(1, 3))
+            gr, gc = self._goal_rc
+            gr, gc = gr // p, gc // p
+            free[gr, gc] = True
+            d = self._graph.distances(free, gr * (W // p) + gc)
+            self._cost = _refine(d, p, self.spec.cell, self.traversable()) if p > 1 else d
+            self._cost_step = self.steps
+            self._dirty = False
+            self.replans = getattr(self, "replans", 0) + 1
+        return self._cost
+
+    def descent(self, x: float, y: float, n: int) -> list[tuple[int, int]]:
+        """Up to ``n`` cells of steepest descent of the cached cost-to-go from (x, y)."""
+        cost = self._cost
+        H, W = self.shape
+        r, c = (int(v) for v in self.cell_of(x, y))
+        out = []
+        if cost is None or not (0 <= r < H and 0 <= c < W):
+            return out
+        for _ in range(n):
+            best, br, bc = cost[r, c], r, c
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < H and 0 <= cc < W and cost[rr, cc] < best:
+                        best, br, bc = cost[rr, cc], rr, cc
+            if (br, bc) == (r, c):
+                break
+            r, c = br, bc
+            out.append((r, c))
+        return out
+
+    def _route_blocked(self, x: float, y: float) -> bool:
+        cells = self.descent(x, y, int(round(4.0 / self.spec.cell)))
+        if not cells:
+            return True
+        free = self.traversable()
+        rc = np.array(cells)
+        return bool((~free[rc[:, 0], rc[:, 1]]).any())
+
+    def value_at(self, x: float, y: float) -> float:
+        """Cost-to-go at a point: min over its 3x3 cells of cost + distance to the cell."""
+        cost = self.cost_to_go((x, y))
+        r, c = self.cell_of(x, y)
+        H, W = self.shape
+        best = math.inf
+        cs = self.spec.cell
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = int(r) + dr, int(c) + dc
+                if 0 <= rr < H and 0 <= cc < W and np.isfinite(cost[rr, cc]):
+                    cx = self.x0 + (cc + 0.5) * cs
+                    cy = self.y1 - (rr + 0.5) * cs
+                    best = min(best, float(cost[rr, cc]) + math.hypot(cx - x, cy - y))
+        return best
+
+    def subgoal(self, pose, lookahead: float = 0.6) -> tuple[float, float]:
+        """The short-term goal: (distance, bearing relative to the heading) of the point
+        ``lookahead`` along the descent of the cost-to-go (the point goal when none)."""
+        x, y, yaw = (float(v) for v in pose)
+        self.cost_to_go((x, y))
+        cells = self.descent(x, y, int(math.ceil(lookahead / self.spec.cell)))
+        if cells:
+            r, c = cells[-1]
+            px, py = self.x0 + (c + 0.5) * self.spec.cell, self.y1 - (r + 0.5) * self.spec.cell
+        else:
+            px, py = self.goal
+        ang = math.atan2(py - y, px - x) - yaw
+        return math.hypot(px - x, py - y), math.atan2(math.sin(ang), math.cos(ang))
+
+    # -- policy input ------------------------------------------------------------------
+    def features(self, pose) -> np.ndarray:
+        """(len(scales) * 4, size, size) uint8 egocentric crops (heading up)."""
+        import cv2
+
+        x, y, yaw = (float(v) for v in pose)
+        sp = self.spec
+        cost = self.cost_to_go((x, y))
+        here = self.value_at(x, y)
+        span = 0.5 * sp.size * sp.cell * max(sp.scales)
+        if np.isfinite(here):
+            rel = np.clip((cost - here) / span, -1.0, 1.0)
+            rel = np.where(np.isfinite(cost), rel, 1.0)
+        else:
+            rel = np.ones(self.shape)
+        goal = np.zeros(self.shape, np.float32)
+        out = []
+        base = np.stack([self.occupied.astype(np.float32), self.explored.astype(np.float32), goal,
+                         ((rel + 1.0) * 0.5).astype(np.float32)], axis=-1)
+        for s in sp.scales:
+            cell = sp.cell * s
+            # crop pixel (u, v) -> world: pos + (u - m) * cell * right + (m - v) * cell * fwd;
+            # world -> map pixel (cell centres at integers): col = (x - x0)/c - 0.5, row = (y1 - y)/c - 0.5
+            c = sp.cell
+            fx, fy = math.cos(yaw), math.sin(yaw)
+            rx, ry = math.sin(yaw), -math.cos(yaw)
+            m = 0.5 * (sp.size - 1)
+            k = cell / c
+            M = np.array([
+                [k * rx, -k * fx, (x - self.x0) / c - 0.5 - k * rx * m + k * fx * m],
+                [-k * ry, k * fy, (self.y1 - y) / c - 0.5 + k * ry * m - k * fy * m],
+            ], np.float64)
+            flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            if s == 1:
+                src = base
+            else:
+                src = _pool(base, s)
+                # pooled map: coordinates in pooled cells
+                M = np.concatenate([M[:, :2] / s, (M[:, 2:] + 0.5) / s - 0.5], axis=1)
+            crop = cv2.warpAffine(src, M, (sp.size, sp.size), flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                                  borderValue=(0.0, 0.0, 0.0, 1.0))
+            crop = crop.reshape(sp.size, sp.size, N_MAP_CHANNELS)
+            # goal: a disc at the goal's crop position, clamped to the border when outside
+            dx, dy = self.goal[0] - x, self.goal[1] - y
+            gu = m + (dx * rx + dy * ry) / cell
+            gv = m - (dx * fx + dy * fy) / cell
+            e = max(abs(gu - m), abs(gv - m))
+            if e > m - 1:
+                gu = m + (gu - m) * (m - 1) / e
+                gv = m + (gv - m) * (m - 1) / e
+            g = np.zeros((sp.size, sp.size), np.uint8)
+            cv2.circle(g, (int(round(gu)), int(round(gv))), 1, 1, -1)
+            crop[..., 2] = g
+            out.append(crop)
+        f = np.concatenate(out, axis=-1).transpose(2, 0, 1)
+        return np.clip(np.round(f * 255.0), 0, 255).astype(np.uint8)
+
+
+def _refine(coarse: np.ndarray, p: int, cell: float, fine_free: np.ndarray) -> np.ndarray:
+    """A fine field from a coarse one: each fine cell takes min over the 3 x 3 coarse cells
+    around its own of (their value + distance between the centres); inf where not free."""
+    h, w = coarse.shape
+    pad = np.pad(coarse, 1, constant_values=np.inf)
+    out = np.full((h * p, w * p), np.inf)
+    for a in range(p):
+        for b in range(p):
+            fy = (a + 0.5) / p - 0.5  # fine centre offset from the coarse centre, in coarse cells
+            fx = (b + 0.5) / p - 0.5
+            best = np.full((h, w), np.inf)
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    dist = math.hypot(dr - fy, dc - fx) * p * cell
+                    np.minimum(best, pad[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] + dist, out=best)
+            out[a::p, b::p] = best
+    out[~fine_free] = np.inf
+    return out
+
+
+def _pool(a: np.ndarray, s: int) -> np.ndarray:
+    """Pool (H, W, C) by s: max for occupied, explored and goal, min for the cost channel."""
+    H, W, C = a.shape
+    b = a.reshape(H // s, s, W // s, s, C)
+    out = b.max(axis=(1, 3))
+    out[..., 3] = b[..., 3].min(axis=(1, 3))
+    return np.ascontiguousarray(out)
+
+
+def camera_from_dataset(dcfg: dict, robot: dict | None):
+    from ..rendering import CameraSpec
+
+    return CameraSpec(int(dcfg.get("width", 64)), int(dcfg.get("height", 64)), float(dcfg.get("fov_deg", 90.0)),
+                      float((robot or {}).get("camera_height", 0.8)))

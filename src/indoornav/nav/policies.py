@@ -1,0 +1,222 @@
+"""Closed-loop policies: the batched interface, the recurrent networks and the classical
+mapping agent.
+
+Every policy sees what a robot has: the rendered observation of its current pose, the point
+goal relative to that pose (GPS+compass, as Habitat's PointNav), its previous action, and
+whatever memory it keeps. STOP is decided by the goal sensor by default (``stop="goal_sensor"``:
+STOP exactly when the point goal is within the success distance, the expert's own rule;
+Habitat agents get GPS+compass), or by the network's STOP logit (``stop="learned"``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from ..actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, wrap_angle
+from .mapping import EgoMap, MapSpec
+
+
+class Policy:
+    """Batched closed-loop policy. ``act`` gets the indices of active episodes and their state."""
+
+    name = "policy"
+    needs_obs = False
+    modalities: tuple[str, ...] = ()
+
+    def reset(self, world, episodes: Sequence, seed: int) -> None:
+        self.world = world
+        self.episodes = list(episodes)
+
+    def act(self, idx: np.ndarray, poses: np.ndarray, prev_action: np.ndarray, obs: dict | None) -> np.ndarray:
+        raise NotImplementedError
+
+
+def point_goal(x, y, yaw, gx, gy):
+    """(rho, phi): distance and bearing of the goal relative to the pose (counter-clockwise)."""
+    dx, dy = np.asarray(gx, np.float64) - x, np.asarray(gy, np.float64) - y
+    return np.hypot(dx, dy), np.asarray(wrap_angle(np.arctan2(dy, dx) - yaw), np.float64)
+
+
+class CollisionMemory:
+    """Collision-aware decoding: a MOVE_FORWARD that left the GPS reading unchanged was
+    blocked; at that position the blocked headings are remembered, and while facing one,
+    FORWARD is replaced by the last turn (else the preferred turn)."""
+
+    def __init__(self, n: int, turn_angle: float):
+        self.last: list = [None] * n  # (x, y, yaw, action)
+        self.blocked: list[list[float]] = [[] for _ in range(n)]
+        self.half = 0.5 * turn_angle + 1e-6
+
+    def observe(self, i: int, pose) -> bool:
+        """Update with the new pose of episode ``i``; True when its last FORWARD was blocked."""
+        last = self.last[i]
+        if last is None:
+            return False
+        if abs(pose[0] - last[0]) > 1e-9 or abs(pose[1] - last[1]) > 1e-9:
+            self.blocked[i] = []
+            return False
+        if last[3] == MOVE_FORWARD:
+            self.blocked[i].append(last[2])
+            return True
+        return False
+
+    def decode(self, i: int, pose, action: int, logits: np.ndarray | None) -> int:
+        if action == MOVE_FORWARD and any(abs(float(wrap_angle(pose[2] - b))) < self.half for b in self.blocked[i]):
+            last = self.last[i]
+            if last is not None and last[3] in (TURN_LEFT, TURN_RIGHT):
+                action = last[3]
+            elif logits is not None:
+                action = TURN_LEFT if logits[TURN_LEFT] >= logits[TURN_RIGHT] else TURN_RIGHT
+            else:
+                action = TURN_LEFT
+        return action
+
+    def remember(self, i: int, pose, action: int) -> None:
+        self.last[i] = (float(pose[0]), float(pose[1]), float(pose[2]), int(action))
+
+
+class RecurrentNetPolicy(Policy):
+    """A trained recurrent policy (:mod:`indoornav.nav.models`) in the loop, greedy over its logits.
+
+    Keeps the GRU state and, for ``map_gru``, the :class:`EgoMap` of every episode. With
+    ``record=True`` the inputs of every call are kept in ``last_inputs`` (DAgger stores them).
+    """
+
+    needs_obs = True
+
+    def __init__(self, ck: dict, name: str = "model", device: str = "auto", stop: str = "goal_sensor",
+                 avoid_collisions: bool = True, camera=None, robot: dict | None = None, margin: float = 0.05,
+                 lookahead: float = 0.6):
+        import torch
+
+        from ..learning import pick_device
+        from .models import build_model
+
+        self.mcfg = dict(ck["model_config"])
+        self.name = name
+        self.device = pick_device(device)
+        self.model = build_model(self.mcfg).to(self.device)
+        self.model.load_state_dict(ck["model_state"])
+        self.model.eval()
+        self.inputs = tuple(self.mcfg["inputs"])
+        self.modalities = ("depth",)
+        if stop not in ("goal_sensor", "learned"):
+            raise ValueError(f"stop = {stop!r}: expected goal_sensor or learned")
+        self.stop = stop
+        self.avoid_collisions = bool(avoid_collisions)
+        self.camera = camera
+        self.map_spec = MapSpec.from_config(self.mcfg, robot, margin) if "egomap" in self.inputs else None
+        if self.map_spec is not None and camera is None:
+            raise ValueError("a map_gru policy needs the camera of its depth frames")
+        self.lookahead = float(lookahead)
+        self.record = False
+        self.last_inputs: dict | None = None
+        self._torch = torch
+        self._graphs: dict = {}
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        n = len(self.episodes)
+        h = int(self.mcfg["hidden"])
+        self.hidden = self._torch.zeros(1, n, h, device=self.device)
+        self.memory = CollisionMemory(n, world.space.turn_angle)
+        self.step_len = world.space.forward_step
+        self.success = float(world.success_distance)
+        self.maps = None
+        if self.map_spec is not None:
+            self.maps = [EgoMap(self.map_spec, (e.start_x, e.start_y), (e.goal_x, e.goal_y), self.camera,
+                                graph_cache=self._graphs) for e in self.episodes]
+
+    def act(self, idx, poses, prev_action, obs):
+        from .models import to_batch
+
+        idx = np.asarray(idx)
+        gx = np.array([self.episodes[i].goal_x for i in idx])
+        gy = np.array([self.episodes[i].goal_y for i in idx])
+        rho, phi = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], gx, gy)
+        depth = (obs or {}).get("depth")
+        arrs = {"goal": np.stack([rho, phi], 1)[:, None], "prev_action": np.asarray(prev_action, np.int64)[:, None]}
+        bumped = [self.memory.observe(int(i), poses[k]) for k, i in enumerate(idx)]
+        if "depth" in self.inputs:
+            arrs["depth"] = depth[:, None]
+        if self.maps is not None:
+            feats, sub = [], []
+            for k, i in enumerate(idx):
+                m = self.maps[int(i)]
+                if bumped[k]:
+                    m.collision(self.memory.last[int(i)][:3], self.step_len)
+                m.integrate(depth[k], poses[k])
+                feats.append(m.features(poses[k]))
+                sub.append(m.subgoal(poses[k], self.lookahead))
+            arrs["egomap"] = np.stack(feats)[:, None]
+            arrs["subgoal"] = np.asarray(sub, np.float64)[:, None]
+        with self._torch.no_grad():
+            x = to_batch(arrs, self.mcfg, self.device)
+            ti = self._torch.from_numpy(idx.astype(np.int64)).to(self.device)
+            la, _, h = self.model(x, self.hidden[:, ti])
+            self.hidden[:, ti] = h
+            logits = la[:, 0].cpu().numpy()
+        if self.record:
+            self.last_inputs = {k: v[:, 0] for k, v in arrs.items() if k in ("egomap", "subgoal")}
+        if self.stop == "goal_sensor":
+            logits = logits.copy()
+            logits[:, STOP] = -np.inf
+        act = logits.argmax(1).astype(np.int64)
+        if self.stop == "goal_sensor":
+            act[rho <= self.success - 1e-3] = STOP
+        for k, i in enumerate(idx):
+            a = int(act[k])
+            if self.avoid_collisions and a != STOP:
+                a = self.memory.decode(int(i), poses[k], a, logits[k])
+            act[k] = a
+            self.memory.remember(int(i), poses[k], a)
+        return act
+
+
+class MappingAgent(Policy):
+    """The classical mapping agent (no learning): the :class:`EgoMap` from depth and pose,
+    the cost-to-go to the goal on it (unknown = free), a carrot ``lookahead`` along its
+    descent, the heading lattice of the expert, STOP by the goal sensor."""
+
+    name = "mapping_agent"
+    needs_obs = True
+    modalities = ("depth",)
+
+    def __init__(self, camera, robot: dict | None = None, margin: float = 0.05, lookahead: float = 0.6,
+                 spec: MapSpec | None = None):
+        self.camera = camera
+        self.spec = spec or MapSpec.from_config({}, robot, margin)
+        self.lookahead = float(lookahead)
+        self._graphs: dict = {}
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        self.maps = [EgoMap(self.spec, (e.start_x, e.start_y), (e.goal_x, e.goal_y), self.camera, graph_cache=self._graphs)
+                     for e in self.episodes]
+        self.memory = CollisionMemory(len(self.episodes), world.space.turn_angle)
+
+    def act(self, idx, poses, prev_action, obs):
+        depth = obs["depth"]
+        out = np.empty(len(idx), np.int64)
+        space = self.world.space
+        for k, i in enumerate(idx):
+            i = int(i)
+            x, y, yaw = (float(v) for v in poses[k])
+            m = self.maps[i]
+            if self.memory.observe(i, poses[k]):
+                m.collision(self.memory.last[i][:3], space.forward_step)
+            m.integrate(depth[k], poses[k])
+            e = self.episodes[i]
+            if math.hypot(e.goal_x - x, e.goal_y - y) <= self.world.success_distance - 1e-3:
+                a = STOP
+            else:
+                err = m.subgoal(poses[k], self.lookahead)[1]
+                a = MOVE_FORWARD if abs(err) <= 0.5 * space.turn_angle + 1e-9 else (TURN_LEFT if err > 0 else TURN_RIGHT)
+                a = self.memory.decode(i, poses[k], a, None)
+            self.memory.remember(i, poses[k], a)
+            out[k] = a
+        return out
+

@@ -1,0 +1,194 @@
+"""The navigation package: the one expert, the online map, recurrent policies, the STOP rule."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from indoornav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action
+from indoornav.evaluation import (
+    ExpertPolicyAdapter,
+    PlanRaycastRenderer,
+    World,
+    grid_geodesic,
+    simulate,
+    two_room_plan,
+)
+from indoornav.learning import depth_to_mm
+from indoornav.nav.expert import PathExpert
+from indoornav.nav.mapping import EgoMap, GridGraph, MapSpec
+from indoornav.nav.policies import MappingAgent, RecurrentNetPolicy
+from indoornav.nav.sequences import Sequences, train_sequences
+from indoornav.nav.training import add_maps, learning_config, model_config, samples_to_sequences
+from indoornav.planning import ClearanceMap, PathPlanner, PlannerParams, seed_ompl
+from indoornav.rendering import CameraSpec
+from indoornav.trajectories import rollout_path
+
+SPACE = ActionSpace(0.25, 10.0)
+CAM = CameraSpec(32, 32, 90.0, 0.8)
+
+
+@pytest.fixture(scope="module")
+def world():
+    seed_ompl(11)
+    return World(two_room_plan(), 0.18, SPACE, 0.2, area="two")
+
+
+@pytest.fixture(scope="module")
+def renderer(world):
+    return PlanRaycastRenderer(world.plan, CAM)
+
+
+def test_expert_relabels_its_own_demonstrations(world):
+    """Relabelling the poses of a rolled-out demonstration with the expert on the same plan
+    gives the demonstrated action (ties counted) at >= 0.98 of the poses; float32 storage too."""
+    cm = world.cmap
+    planner = PathPlanner(cm, PlannerParams())
+    eps = world.sample_episodes(12, 5, 2.0, 30.0)
+    n = agree = 0
+    for e in eps:
+        res = planner.plan((e.start_x, e.start_y), (e.goal_x, e.goal_y))
+        assert res.status == "ok"
+        ro = rollout_path(cm, res.path, e.start_yaw, SPACE, 0.2, 0.6)
+        assert ro.status == "ok" and ro.actions[-1] == STOP
+        ex = PathExpert(cm, res.path[-1], SPACE, 0.2, 0.6, path=res.path)
+        for p, a in zip(ro.poses.astype(np.float32).astype(np.float64), ro.actions):
+            n += 1
+            agree += bool(ex.action_set(*p)[int(a)])
+    assert n > 300 and agree / n >= 0.98
+
+
+def test_expert_replans_from_states_off_its_plan(world):
+    """From a state far off its plan the expert replans with the planner and still reaches the goal."""
+    eps = world.sample_episodes(6, 8, 2.0, 30.0)
+    for e in eps:
+        ex = world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y))
+        # drop the robot somewhere else in the free space, then follow the expert
+        x, y = world.plan.pixel_to_world(*np.argwhere(world.valid)[len(np.argwhere(world.valid)) // 3])
+        x, y, yaw = float(x), float(y), 0.3
+        for _ in range(600):
+            a = ex.act(x, y, yaw)
+            if a == STOP:
+                break
+            nx, ny, nyaw = apply_action(x, y, yaw, a, SPACE)
+            assert a != MOVE_FORWARD or world.motion_valid(x, y, nx, ny)
+            x, y, yaw = nx, ny, nyaw
+        assert a == STOP and math.hypot(x - e.goal_x, y - e.goal_y) <= 0.2
+
+
+def test_grid_graph_matches_reference_geodesic():
+    rng = np.random.default_rng(0)
+    free = rng.random((40, 50)) > 0.25
+    free[20, 25] = True
+    ref = grid_geodesic(free, np.array([[20, 25]])) * 0.1
+    d = GridGraph(free.shape, 0.1).distances(free, 20 * 50 + 25)
+    fin = np.isfinite(ref)
+    assert np.array_equal(fin, np.isfinite(d))
+    assert np.allclose(d[fin], ref[fin], atol=1e-9)
+
+
+def test_egomap_occupancy_and_crops_against_geometry(world, renderer):
+    """Depth back-projected into the map lands on the true walls; the crop puts what is ahead up."""
+    import cv2
+
+    plan = world.plan
+    m = EgoMap(MapSpec(), (2.0, 3.0), (6.0, 3.0), CAM)
+    for yaw in np.linspace(0, 2 * math.pi, 16, endpoint=False):
+        d = renderer.render(np.array([[2.0, 3.0, yaw]]))["depth"][0]
+        m.integrate(depth_to_mm(d), (2.0, 3.0, yaw))
+    rr, cc = np.nonzero(m.occupied)
+    assert len(rr) > 50
+    xs, ys = m.x0 + (cc + 0.5) * 0.1, m.y1 - (rr + 0.5) * 0.1
+    pr, pc = plan.world_to_pixel(xs, ys)
+    dist = cv2.distanceTransform(plan.free.astype(np.uint8), cv2.DIST_L2, 5) * plan.resolution
+    assert np.median(dist[pr, pc]) <= 0.05 and dist[pr, pc].max() <= 0.15  # within a map cell of a wall
+    # facing +x, along the centre column of the 0.4 m crop (centre row 15.5): the dividing wall
+    # (x = 4 m, 2 m ahead: 5 cells up), the far outer wall (5.8 m: 14.5 up), the wall behind (1.8 m: 4.5 down)
+    f = m.features((2.0, 3.0, 0.0))
+    rows = set(np.nonzero(f[4][:, 14:18].astype(bool).any(axis=1))[0].tolist())
+    assert rows & {10, 11} and rows & {0, 1} and rows & {19, 20} and not rows & set(range(13, 19))
+    goal = np.argwhere(f[6] > 0).mean(axis=0)  # goal 4 m ahead: 10 coarse cells up the centre column
+    assert abs(goal[0] - (15.5 - 10)) <= 1 and abs(goal[1] - 15.5) <= 1
+    f2 = m.features((2.0, 3.0, math.pi / 2))  # facing +y the goal is to the right
+    goal2 = np.argwhere(f2[6] > 0).mean(axis=0)
+    assert abs(goal2[0] - 15.5) <= 1 and abs(goal2[1] - (15.5 + 10)) <= 1
+
+
+def test_cost_to_go_on_a_known_map_is_the_geodesic(world, renderer):
+    """Once the walls are seen, the map's cost-to-go from the start is within 10% of the true geodesic."""
+    m = EgoMap(MapSpec(), (2.0, 3.0), (6.0, 1.5), CAM)
+    for x in (1.0, 2.0, 3.0):
+        for yaw in np.linspace(0, 2 * math.pi, 16, endpoint=False):
+            d = renderer.render(np.array([[x, 3.0, yaw]]))["depth"][0]
+            m.integrate(depth_to_mm(d), (x, 3.0, yaw))
+    v = m.value_at(2.0, 3.0)
+    g = world.geodesic(2.0, 3.0, 6.0, 1.5)
+    assert abs(v - g) <= 0.1 * g
+
+
+def test_classical_mapping_agent_reaches_goals_through_the_door(world, renderer):
+    eps = world.sample_episodes(6, 21, 3.0, 30.0)
+    ro = simulate(world, eps, MappingAgent(CAM, {"radius": 0.18}), 0, renderer, 300)
+    assert np.mean([r["success"] for r in ro.records]) >= 5 / 6
+
+
+def _expert_sequences(world, renderer, n, seed, mcfg):
+    eps = world.sample_episodes(n, seed, 2.0, 30.0)
+    ro = simulate(world, eps, ExpertPolicyAdapter(), 0, renderer, 300, label_expert=True, beta=1.0,
+                  record_modalities=("depth",))
+    seqs = samples_to_sequences(ro.samples, "two", "expert")
+    if "egomap" in mcfg["inputs"]:
+        add_maps(seqs, MapSpec.from_config(mcfg, {"radius": 0.18}), CAM)
+    return seqs, eps
+
+
+@pytest.mark.parametrize("typ", ["cnn_gru", "map_gru"])
+def test_recurrent_policy_overfits_and_replays_its_episodes(world, renderer, tmp_path, typ):
+    """A tiny set is fitted (>= 0.95 of steps in the tie set) and, in closed loop, the fitted
+    policy reaches the goals of its training episodes."""
+    mcfg = model_config({"type": typ, "hidden": 64, "encoder_channels": [8, 16], "map_encoder_channels": [16, 32]})
+    seqs, eps = _expert_sequences(world, renderer, 3, 31, mcfg)
+    lcfg = learning_config({"epochs": 120, "val_fraction": 0.0, "lr": 3e-3, "batch_episodes": 3, "num_threads": 1})
+    ck = train_sequences(seqs, tmp_path, mcfg, lcfg, 0)
+    assert ck["metrics"][-1]["train_acc"] >= 0.95
+    pol = RecurrentNetPolicy(ck, "net", "cpu", camera=CAM, robot={"radius": 0.18})
+    ro = simulate(world, eps, pol, 0, renderer, 300)
+    assert sum(r["success"] for r in ro.records) >= 2
+
+
+def test_goal_sensor_stop_rule(world, renderer, tmp_path):
+    """With STOP by the goal sensor a network stops exactly when the point goal is within the
+    success distance, whatever its weights; with its own STOP it may stop anywhere."""
+    mcfg = model_config({"type": "cnn_gru", "hidden": 16, "encoder_channels": [4]})
+    seqs, eps = _expert_sequences(world, renderer, 2, 41, mcfg)
+    ck = train_sequences(seqs, tmp_path, mcfg, learning_config({"epochs": 1, "val_fraction": 0.0, "num_threads": 1}), 0)
+    import torch
+
+    for k, v in ck["model_state"].items():  # make STOP the network's favourite
+        if k == "action_head.bias":
+            v[:] = torch.tensor([50.0, 0.0, 0.0, 0.0])
+    pol = RecurrentNetPolicy(ck, "net", "cpu")
+    pol.reset(world, eps, 0)
+    gx, gy = eps[0].goal_x, eps[0].goal_y
+    for d, expect_stop in ((0.5, False), (0.25, False), (0.21, False), (0.19, True), (0.05, True)):
+        pose = np.array([[gx - d, gy, 0.0]])
+        depth = depth_to_mm(renderer.render(pose)["depth"])
+        a = pol.act(np.array([0]), pose, np.array([MOVE_FORWARD]), {"depth": depth})[0]
+        assert (a == STOP) == expect_stop, (d, a)
+        assert a in (STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT)
+    learned = RecurrentNetPolicy(ck, "net", "cpu", stop="learned")
+    learned.reset(world, eps, 0)
+    pose = np.array([[gx - 2.0, gy, 0.0]])
+    depth = depth_to_mm(renderer.render(pose)["depth"])
+    assert learned.act(np.array([0]), pose, np.array([-1]), {"depth": depth})[0] == STOP
+
+
+def test_sequences_select_and_concatenate_roundtrip(world, renderer):
+    mcfg = model_config({"type": "cnn_gru"})
+    seqs, _ = _expert_sequences(world, renderer, 3, 51, mcfg)
+    parts = [seqs.select([i]) for i in range(seqs.n_episodes)]
+    back = Sequences.concatenate(parts)
+    assert back.content_hash() == seqs.content_hash()
+    assert len(back) == sum(len(p) for p in parts)
