@@ -16,6 +16,7 @@ include: "workflow/rules/trajectories.smk"
 include: "workflow/rules/renders.smk"
 include: "workflow/rules/learning.smk"
 include: "workflow/rules/evaluation.smk"
+include: "workflow/rules/exports.smk"
 
 
 # Jobs of seconds run on the submitting host, not as cluster jobs.

@@ -206,7 +206,13 @@ def _serve_command(sub) -> None:
     add_serve(sub)
 
 
-REGISTRARS: list[Callable[[Any], None]] = [add_plan, _workflow_commands, _serve_command]
+def _export_command(sub) -> None:
+    from .exports import add_export
+
+    add_export(sub)
+
+
+REGISTRARS: list[Callable[[Any], None]] = [add_plan, _workflow_commands, _serve_command, _export_command]
 
 
 def build_parser() -> argparse.ArgumentParser:
