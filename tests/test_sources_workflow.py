@@ -68,3 +68,56 @@ def test_missing_root_names_the_path(tmp_path):
         check_root("stanford2d3ds", tmp_path / "nowhere" / "semantic.obj", "Area_7")
     with pytest.raises(SourceError, match=r"expected Stanford3dDataset_v1.2/Area_2"):
         check_root("s3dis", tmp_path / "Area_2", "Area_2")
+
+
+@pytest.mark.slow
+def test_editing_any_input_file_reruns_exactly_what_reads_it(tmp_path, small_area_files):
+    """Every file a scenes job reads is its input: editing or adding an S3DIS annotation file
+    reruns that area's ingest and floor plan, and nothing else; editing a ROS map's image
+    reruns that map's import (snakemake dry runs after one real run)."""
+    import os
+    import shutil
+    import time
+
+    from indoornav.scenes.rosmap import write_ros_map
+    from workflow_utils import planned_jobs
+
+    s3dis = tmp_path / "data" / "s3dis"
+    shutil.copytree(small_area_files["dir"] / "s3dis" / "Area_7", s3dis / "Area_7")
+    yml = write_ros_map(small_area_files["plan"], tmp_path / "data" / "map" / "office.yaml")
+    cfg = {
+        "areas": ["Area_7", "Area_8"],
+        "learning": {"train_areas": ["Area_7"], "test_areas": ["Area_8"]},
+        "scenes": {"source": "s3dis", "root": str(s3dis), "per_area": {"Area_8": {"source": "rosmap", "root": str(yml)}}},
+    }
+    c = write_config(tmp_path / "edit.yaml", cfg)
+    targets = [f"results/floorplans/{a}/floorplan.yaml" for a in cfg["areas"]]
+    res = run_workflow(tmp_path, c, *targets, timeout=600)
+    assert res.returncode == 0, res.stderr[-4000:]
+    assert planned_jobs(tmp_path, c, targets) == []
+
+    def touch(p):
+        time.sleep(0.05)
+        os.utime(p)  # now: newer than the outputs of the run that just finished
+
+    ann = sorted((s3dis / "Area_7").glob("*/Annotations/chair_*.txt"))[0]
+    touch(ann)
+    ann.write_bytes(ann.read_bytes() + b"1.000 1.000 0.500 10 20 30\n")
+    jobs = planned_jobs(tmp_path, c, targets)
+    assert jobs == [("floorplan", {"area": "Area_7"}), ("ingest_points", {"area": "Area_7"})], jobs
+    res = run_workflow(tmp_path, c, *targets, timeout=600)
+    assert res.returncode == 0, res.stderr[-4000:]
+    # A new annotation file is a new input.
+    (ann.parent / "clutter_99.txt").write_bytes(b"1.000 1.000 0.500 10 20 30\n")
+    jobs = planned_jobs(tmp_path, c, targets)
+    assert jobs == [("floorplan", {"area": "Area_7"}), ("ingest_points", {"area": "Area_7"})], jobs
+    (ann.parent / "clutter_99.txt").unlink()
+    # The map image (named by the yaml) is an input of the map's import. (A touch with the same
+    # bytes reruns nothing: snakemake compares checksums of small inputs.)
+    pgm = yml.with_suffix(".pgm")
+    data = bytearray(pgm.read_bytes())
+    data[-1] = 0 if data[-1] else 254
+    touch(pgm)
+    pgm.write_bytes(bytes(data))
+    jobs = planned_jobs(tmp_path, c, targets)
+    assert ("import_scene", {"area": "Area_8"}) in jobs and all(j[1]["area"] == "Area_8" for j in jobs), jobs

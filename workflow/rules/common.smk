@@ -77,10 +77,17 @@ def s3dis_dir(area):
 
 
 def ingest_points_input(wildcards):
+    """Every file an area's scenes job reads: S3DIS annotation files, a ROS map's yaml and
+    image, the OBJ or the scan (editing or adding one reruns that area's ingest)."""
+    from indoornav.scenes.s3dis import annotation_files
+    from indoornav.scenes.sources import source_files
+
     source, root, _ = area_source(wildcards.area)
     if source == "synthetic":
-        return f"{s3dis_dir(wildcards.area)}/ground_truth.json"
-    return s3dis_dir(wildcards.area)
+        return [f"{s3dis_dir(wildcards.area)}/ground_truth.json"]
+    if source == "s3dis":
+        return annotation_files(s3dis_dir(wildcards.area))
+    return source_files(source, root)
 
 
 def area_mesh_obj(wildcards):

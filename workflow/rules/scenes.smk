@@ -77,7 +77,7 @@ rule ingest_mesh:
 rule import_scene:
     """Areas from a 2D-3D-S mesh alone, a ROS map or an unlabelled scan: points, rooms and a mesh."""
     input:
-        lambda wc: area_source(wc.area)[1],
+        ingest_points_input,
     output:
         points="results/scenes/{area}/points.parquet",
         rooms="results/scenes/{area}/rooms.csv",

@@ -92,6 +92,20 @@ def occupancy_from_image(
     return p < free_thresh, p > occupied_thresh
 
 
+def map_files(yaml_path: str | os.PathLike) -> list[str]:
+    """The files a map_server map is read from (its yaml and the image it names), for the
+    workflow's rule input; just the yaml when it is missing or does not name an image."""
+    yml = Path(yaml_path)
+    out = [str(yml)]
+    try:
+        doc = yaml.safe_load(yml.read_text())
+        img = Path(str(doc["image"]))
+    except Exception:
+        return out
+    out.append(str(img if img.is_absolute() else yml.parent / img))
+    return out
+
+
 def load_ros_map(yaml_path: str | os.PathLike) -> FloorPlan:
     """A map_server map (yaml + pgm/png) as a :class:`FloorPlan` (free = known free; unknown -> busy).
 

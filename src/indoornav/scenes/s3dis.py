@@ -105,6 +105,27 @@ def discover_rooms(area_dir: str | os.PathLike, warn=None) -> list[Path]:
     return sorted(rooms, key=lambda p: split_room_name(p.name))
 
 
+def annotation_files(area_dir: str | os.PathLike) -> list[str]:
+    """Every file :func:`ingest_area` reads for an area (the annotation files of its rooms), for
+    the workflow's rule input: editing or adding one reruns the ingest. Quiet and cheap (one
+    directory listing per room); the area folder itself when it does not exist (so the
+    missing-input error names it)."""
+    area_dir = Path(area_dir)
+    if not area_dir.is_dir():
+        return [str(area_dir)]
+    out = []
+    for room in sorted(area_dir.iterdir()):
+        if room.name in _JUNK or room.name.startswith(".") or not _ROOM_RE.match(room.name) or not room.is_dir():
+            continue
+        ann = room / "Annotations"
+        if not ann.is_dir():
+            continue
+        for p in sorted(ann.iterdir()):
+            if p.name not in _JUNK and not p.name.startswith(".") and _ANN_RE.match(p.name) and p.is_file():
+                out.append(str(p))
+    return out or [str(area_dir)]
+
+
 def list_annotations(room_dir: Path, unknown_classes: str = "clutter", warn=None) -> list[Annotation]:
     ann_dir = room_dir / "Annotations"
     if not ann_dir.is_dir():

@@ -47,6 +47,17 @@ def check_root(source: str, root: str | os.PathLike, area: str) -> Path:
     return p
 
 
+def source_files(source: str, root: str | os.PathLike) -> list[str]:
+    """Every file an imported area is read from (the workflow's rule input): the OBJ, the scan,
+    or a ROS map's yaml and image. (OBJ materials come from the ``usemtl`` names; the MTL
+    file is not read.)"""
+    if source == "rosmap":
+        from .rosmap import map_files
+
+        return map_files(root)
+    return [str(root)]
+
+
 def import_scene(source: str, path, scene_dir, area: str, seed: int = 0, options: dict[str, Any] | None = None) -> dict:
     """Convert one area: ``points.parquet`` and ``rooms.csv`` into ``scene_dir``; a mesh (if any)
     into ``scene_dir/import/``; for ``rosmap`` the exact floor plan into ``scene_dir/import/floorplan``."""
