@@ -1,5 +1,8 @@
-"""Planning: clearance, validity, geodesic field (against an independent Dijkstra), OMPL
-planning with post-processing, the episode sampler."""
+"""Planning: clearance (exact, against brute force), continuous validity at every resolution,
+geodesic field and routes (against an independent Dijkstra), guided and plain OMPL planning
+with post-processing, honest statuses, the episode sampler, and the generated maps beyond
+the offices (tests/maps.py: room mazes, a loop round a block, a building with free outside,
+a ROS map with unknown cells)."""
 
 from __future__ import annotations
 
@@ -13,10 +16,12 @@ import pytest
 from indoornav.floorplan import FloorPlan
 from indoornav.planning import (
     ClearanceMap,
+    Episode,
     PathPlanner,
     PlannerParams,
     PlanningError,
     densify,
+    field_value,
     geodesic_distance,
     geodesic_distance_field,
     habitat_ratio_keep_probability,
@@ -24,6 +29,7 @@ from indoornav.planning import (
     planner_names,
     sample_pairs,
     seed_ompl,
+    shortest_route,
 )
 from indoornav.trajectories import corridor_door_room_plan, synthetic_floorplan
 
@@ -50,6 +56,35 @@ def _ref_clearance(free: np.ndarray, res: float) -> np.ndarray:
     return out
 
 
+def _busy_squares(free: np.ndarray):
+    h, w = free.shape
+    pad = np.zeros((h + 2, w + 2), bool)
+    pad[1:-1, 1:-1] = free
+    return np.nonzero(~pad)  # padded (row, col) of the busy cells and the outside ring
+
+
+def _ref_square_clearance(free: np.ndarray, res: float) -> np.ndarray:
+    """Brute force: distance from each free cell's square to the nearest busy square."""
+    br, bc = _busy_squares(free)
+    out = np.zeros(free.shape)
+    for r, c in zip(*np.nonzero(free)):
+        dr = np.maximum(np.abs(br - (r + 1)) - 1, 0)
+        dc = np.maximum(np.abs(bc - (c + 1)) - 1, 0)
+        out[r, c] = np.hypot(dr, dc).min() * res
+    return out
+
+
+def _ref_point_clearance(plan: FloorPlan, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Brute force: distance from world points to the nearest busy square (outside included)."""
+    br, bc = _busy_squares(plan.free)
+    res = plan.resolution
+    x0 = plan.origin[0] + (bc - 1) * res
+    y0 = plan.origin[1] + (plan.height - 1 - (br - 1)) * res
+    dx = np.maximum(np.maximum(x0[None, :] - x[:, None], 0.0), x[:, None] - (x0[None, :] + res))
+    dy = np.maximum(np.maximum(y0[None, :] - y[:, None], 0.0), y[:, None] - (y0[None, :] + res))
+    return np.sqrt(dx * dx + dy * dy).min(axis=1)
+
+
 def test_clearance_matches_brute_force():
     rng = np.random.default_rng(3)
     free = np.ones((24, 30), bool)
@@ -60,7 +95,10 @@ def test_clearance_matches_brute_force():
     cm = ClearanceMap.from_floorplan(plan, 0.15, 0.05)
     ref = _ref_clearance(free, 0.1)
     assert np.allclose(cm.clearance, ref, atol=1e-3)
-    assert np.array_equal(cm.valid, ref >= 0.2 - 1e-9)
+    sq = _ref_square_clearance(free, 0.1)
+    assert np.allclose(cm.cell_clearance, sq, atol=1e-5)
+    # valid: the whole cell keeps radius + margin + a quarter cell
+    assert np.array_equal(cm.valid, sq >= 0.2 + 0.025 - 1e-9)
 
 
 def test_is_valid_vectorised_and_motion(cdr):
@@ -143,7 +181,11 @@ def test_geodesic_open_space_close_to_euclidean():
     rows, cols = np.mgrid[0:60, 0:80]
     x, y = plan.pixel_to_world(rows, cols)
     e = np.hypot(x - g[0], y - g[1])
-    ok = e > 0
+    # a robot of radius 0 still keeps a quarter cell: the cells touching the map's edge are out
+    inner = np.zeros_like(free)
+    inner[1:-1, 1:-1] = True
+    assert np.array_equal(cm.valid, inner) and np.array_equal(np.isfinite(f), inner)
+    ok = (e > 0) & inner
     ratio = f[ok] / e[ok]
     assert ratio.min() >= 1.0 - 1e-6  # never shorter than the straight line (float32 move costs)
     assert ratio.max() <= 1.0276  # 16-neighbourhood bound: 1 / cos(13.28 deg)
@@ -272,3 +314,269 @@ def test_median_length_ratio_on_synthetic_areas():
             assert cm.path_valid(res.path)
             ratios.append(path_length(res.path) / e.geodesic_m)
     assert np.median(ratios) <= 1.15, ratios
+
+
+# ----------------------------------------------------------------------------------------
+# Continuous validity, routes, guided planning, honest statuses, maps beyond the offices
+# ----------------------------------------------------------------------------------------
+
+
+def _random_plan(res: float, seed: int = 3, shape=(30, 40)) -> FloorPlan:
+    rng = np.random.default_rng(seed)
+    free = np.ones(shape, bool)
+    for _ in range(10):
+        r, c = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        free[r:r + rng.integers(1, 6), c:c + rng.integers(1, 6)] = False
+    return FloorPlan(free=free, resolution=res, origin=(-1.0, 2.0))
+
+
+def test_clearance_exact_matches_brute_force():
+    plan = _random_plan(0.1)
+    cm = ClearanceMap.from_floorplan(plan, 0.15, 0.05)
+    rng = np.random.default_rng(0)
+    xmin, xmax, ymin, ymax = plan.extent()
+    x = rng.uniform(xmin - 0.2, xmax + 0.2, 3000)
+    y = rng.uniform(ymin - 0.2, ymax + 0.2, 3000)
+    ref = _ref_point_clearance(plan, x, y)
+    inside = plan.is_free_world(x, y)
+    ref[~inside] = 0.0
+    got = cm.clearance_exact(x, y)
+    assert np.all(got <= ref + 1e-9)  # never an overestimate
+    near = ref < 0.6  # within a few cells of a wall the 16 nearest centres decide it: exact
+    assert np.abs(got[near] - ref[near]).max() < 1e-9
+    # every point of a valid cell keeps radius + margin (+ a quarter cell)
+    assert got[cm.is_valid(x, y)].min() >= cm.required_clearance + 0.025 - 1e-9
+
+
+@pytest.mark.parametrize("res", [0.05, 0.1, 0.125, 0.2])
+def test_valid_segments_keep_clearance_at_every_resolution(res):
+    """A segment motion_valid accepts keeps radius + margin everywhere along it (exact
+    continuous clearance, checked every res / 40), at fine and coarse resolutions."""
+    from maps import building_outside
+
+    plan = building_outside(res)
+    cm = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    rng = np.random.default_rng(int(res * 1000))
+    rr, cc = np.nonzero(cm.valid)
+    k = rng.integers(0, rr.size, (400, 2))
+    xs, ys = plan.pixel_to_world(rr[k], cc[k])
+    xs = xs + rng.uniform(-0.5, 0.5, xs.shape) * res
+    ys = ys + rng.uniform(-0.5, 0.5, ys.shape) * res
+    # short segments near walls: from a valid point towards a random direction, up to 1.5 m
+    ang = rng.uniform(-math.pi, math.pi, 400)
+    ln = rng.uniform(0.05, 1.5, 400)
+    x1, y1 = xs[:, 0] + ln * np.cos(ang), ys[:, 0] + ln * np.sin(ang)
+    n_valid = 0
+    worst = np.inf
+    for i in range(400):
+        if not cm.motion_valid((xs[i, 0], ys[i, 0]), (x1[i], y1[i])):
+            continue
+        n_valid += 1
+        d = densify(np.array([[xs[i, 0], ys[i, 0]], [x1[i], y1[i]]]), res / 40)
+        worst = min(worst, float(cm.clearance_exact(d[:, 0], d[:, 1]).min()))
+    assert n_valid > 50
+    assert worst >= cm.required_clearance - 1e-9
+    # and a planned path, post-processing included
+    seed_ompl(5)
+    pl = PathPlanner(cm, PlannerParams())
+    res_ = pl.plan((4.0, 15.0), (20.0, 21.0))
+    assert res_.status == "ok", res_.message
+    d = densify(res_.path, res / 40)
+    assert cm.clearance_exact(d[:, 0], d[:, 1]).min() >= cm.required_clearance - 1e-9
+
+
+def test_shortest_route_box_search_is_exact():
+    """The box search of a fresh map (no cached graph) gives the whole-map geodesic, and its
+    route is a valid path from the start to the goal of that length."""
+    from maps import building_outside
+
+    plan = building_outside(0.1)
+    pairs = [((10.0, 15.0), (12.0, 18.0)), ((15.0, 10.0), (15.0, 20.0)), ((4.0, 15.0), (20.0, 21.0)),
+             ((2.0, 2.0), (34.0, 28.0))]
+    fresh = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    whole = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    for i, (s, g) in enumerate(pairs):
+        if i == 1:
+            assert ("graph", None) not in fresh._field_cache  # a short pair: a box, not the map
+        d, route = shortest_route(fresh, s, g)
+        ref = field_value(whole, geodesic_distance_field(whole, s), *g)
+        assert d == pytest.approx(ref, abs=1e-9)
+        assert np.allclose(route[0], s) and np.allclose(route[-1], g)
+        assert fresh.path_valid(route)
+        assert d - 0.2 <= path_length(route) <= d + 0.2  # the ends: within a cell of the centres
+    # inside the building the way through the hallway, not round the outside
+    d, _ = shortest_route(fresh, (15.0, 10.0), (15.0, 20.0))
+    assert d < 14.0
+
+
+def test_guided_takes_the_short_way_round_a_block_and_plain_stays_selectable():
+    from maps import loop_block
+
+    plan = loop_block()
+    cm = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    s, g = (1.75, 4.0), (1.75, 8.0)
+    geo = geodesic_distance(cm, s, g)
+    assert geo == pytest.approx(4.0, abs=0.05)  # the straight left corridor
+    seed_ompl(8)
+    guided = PathPlanner(cm, PlannerParams())
+    for e in sample_pairs(cm, np.random.default_rng(4), 8, 2.0, 30.0) + [
+            Episode((1.0, 2.0), (20.0, 11.5), 0.0, geodesic_distance(cm, (1.0, 2.0), (20.0, 11.5)), 0.0)]:
+        r = guided.plan(e.start, e.goal, e.route)
+        assert r.status == "ok", r.message
+        assert path_length(r.path) <= 1.1 * e.geodesic_m
+    plain = PathPlanner(cm, PlannerParams.from_config({"guide": "none"}))
+    r = plain.plan(s, (19.0, 8.0))
+    assert r.status == "ok" and cm.path_valid(r.path)
+    with pytest.raises(PlanningError, match="trajectories.guide = 'corridor'.*geodesic, none"):
+        PlannerParams.from_config({"guide": "corridor"})
+
+
+def _family_check(cm, pairs, seed=9, min_ok=1.0):
+    seed_ompl(seed)
+    pl = PathPlanner(cm, PlannerParams())
+    ratios, ok = [], 0
+    for e in pairs:
+        r = pl.plan(e.start, e.goal, e.route)
+        if r.status != "ok":
+            continue
+        ok += 1
+        ratios.append(path_length(r.path) / e.geodesic_m)
+        d = densify(r.path, cm.resolution / 4)
+        assert cm.clearance_exact(d[:, 0], d[:, 1]).min() >= cm.required_clearance - 1e-9
+    assert ok >= min_ok * len(pairs)
+    assert max(ratios) <= 1.25 and np.median(ratios) <= 1.05, ratios
+    return ratios
+
+
+def test_room_maze_is_a_maze_and_guided_plans_it():
+    from maps import room_maze
+
+    plan = room_maze(n=4, room_m=3.5, seed=2)
+    again = room_maze(n=4, room_m=3.5, seed=2)
+    assert np.array_equal(plan.free, again.free)  # seeded
+    assert not np.array_equal(plan.free, room_maze(n=4, room_m=3.5, seed=3).free)
+    cm = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    # every room is reachable from every other one (a spanning tree of doors at least)
+    pitch = 3.5 + 0.2
+    centres = [(0.5 + j * pitch + 1.75, 0.5 + i * pitch + 1.75) for i in range(4) for j in range(4)]
+    assert len({cm.component_at(*c) for c in centres}) == 1
+    assert len(plan.meta["doors"]) >= 15
+    _family_check(cm, sample_pairs(cm, np.random.default_rng(1), 12, 2.0, 30.0), min_ok=0.95)
+
+
+def test_building_with_free_outside():
+    from maps import building_outside
+
+    plan = building_outside()
+    cm = ClearanceMap.from_floorplan(plan, 0.18, 0.05)
+    pairs = sample_pairs(cm, np.random.default_rng(2), 6, 5.0, 30.0)
+    for s, g in (((15.0, 10.0), (15.0, 20.0)), ((4.0, 15.0), (32.0, 15.0)), ((18.0, 4.0), (18.0, 26.0))):
+        d, route = shortest_route(cm, s, g)
+        pairs.append(Episode(s, g, 0.0, d, math.dist(s, g), route))
+    _family_check(cm, pairs)
+
+
+def test_unknown_cells_are_reported_as_unknown(tmp_path):
+    from maps import unknown_map
+
+    from indoornav.scenes.rosmap import load_ros_map
+
+    yml, unknown = unknown_map(tmp_path)
+    plan = load_ros_map(yml)
+    assert unknown.sum() == plan.meta["n_unknown"] > 0
+    if getattr(plan, "unknown", None) is not None:  # the loader keeps them: the default then
+        assert np.array_equal(plan.unknown, unknown)
+    cm = ClearanceMap.from_floorplan(plan, 0.18, 0.05, unknown=unknown)
+    seed_ompl(4)
+    pl = PathPlanner(cm, PlannerParams())
+    r = pl.plan((1.5, 3.0), (10.0, 3.0))  # room A to room B: only the unobserved corridor joins them
+    assert r.status == "unreachable" and "unknown cells" in r.message
+    r = pl.plan((2.5, 4.0), (1.5, 1.5))  # in the unobserved patch
+    assert r.status == "unknown_start" and "unknown cell" in r.message and "obstacle" not in r.message
+    r = pl.plan((1.5, 1.5), (2.5, 3.35))  # 0.15 m from the patch: too close to unknown, not to a wall
+    assert r.status == "unknown_goal" and "too close to unknown cells" in r.message
+    r = pl.plan((0.6, 1.5), (1.5, 1.5))  # 0.1 m from a wall
+    assert r.status == "invalid_start" and "obstacle" in r.message
+    r = pl.plan((1.0, 1.0), (4.0, 1.5))
+    assert r.status == "ok"
+    # without the unknown mask the same cells are plain obstacles
+    bare = FloorPlan(free=plan.free, resolution=plan.resolution, origin=plan.origin)
+    blind = PathPlanner(ClearanceMap.from_floorplan(bare, 0.18, 0.05), PlannerParams())
+    r = blind.plan((2.5, 4.0), (1.5, 1.5))
+    assert r.status == "invalid_start" and "obstacle" in r.message
+
+
+@pytest.mark.parametrize("guide", ["geodesic", "none"])
+def test_iteration_limit_and_timeout_are_told_apart(cdr, guide):
+    plan, cm = cdr
+    seed_ompl(6)
+    s, g = (1.0, 4.5), (7.0, 4.5)
+    r = PathPlanner(cm, PlannerParams(max_iterations=1, guide=guide, guide_spacing_m=20.0)).plan(s, g)
+    assert r.status == "iteration_limit" and "trajectories.max_iterations = 1" in r.message
+    r = PathPlanner(cm, PlannerParams(time_limit_s=1e-9, max_iterations=10**9, guide=guide,
+                                      guide_spacing_m=20.0)).plan(s, g)
+    assert r.status == "timeout" and "trajectories.time_limit_s" in r.message
+
+
+def test_too_long_status_and_every_failure_says_why(cdr):
+    import json
+
+    from indoornav.actions import ActionSpace
+    from indoornav.trajectories import TrajectoryParams, plan_and_roll, records_to_tables
+
+    plan, cm = cdr
+    seed_ompl(7)
+    params = TrajectoryParams.from_config({"replan_ratio": 1.3, "max_attempts": 2})
+    pl = PathPlanner(cm, params.planner)
+    true = geodesic_distance(cm, (1.0, 4.5), (7.0, 4.5))
+    eps = [Episode((1.0, 4.5), (7.0, 4.5), 0.0, true / 2, 6.0),  # a geodesic the path cannot meet
+           Episode((1.0, 4.5), (7.0, 4.5), 0.0, true, 6.0),
+           Episode((2.0, 3.8), (4.0, 3.8), 0.0, math.inf, 2.0),  # storage_1 is walled in
+           Episode((4.0, 2.07), (2.0, 3.8), 0.0, math.inf, 2.0)]
+    recs = [plan_and_roll(pl, e, i, params, ActionSpace(), 0.2) for i, e in enumerate(eps)]
+    assert [r.status for r in recs] == ["too_long", "ok", "unreachable", "invalid_start"]
+    ratio = path_length(recs[0].path) / (true / 2)
+    assert f"{ratio:.3f} x the geodesic" in recs[0].message and "replan_ratio = 1.3" in recs[0].message
+    _, paths, _ = records_to_tables(recs, cm, params)
+    for row in paths.to_pylist():
+        assert (row["status"] == "ok") == (row["message"] == ""), row
+        if row["status"] in ("ok", "too_long"):  # exact continuous clearance along the path
+            assert row["min_clearance_m"] >= cm.required_clearance - 1e-9
+    json.dumps(paths.to_pylist()[0]["message"])
+
+
+def test_single_path_json_has_no_infinity(tmp_path):
+    import json
+
+    from indoornav.trajectories import corridor_door_room_plan, plan_single
+
+    d = tmp_path / "floorplans" / "Demo_1"
+    corridor_door_room_plan().save(d)
+    info = plan_single(d, "office_1", "storage_1", tmp_path / "out", seed=1)
+    assert info["status"] == "unreachable" and info["geodesic_m"] is None and info["length_m"] is None
+    json.dumps(info, allow_nan=False)
+    info = plan_single(d, "office_1", "office_2", tmp_path / "out2", seed=1)
+    assert info["status"] == "ok" and info["length_m"] <= 1.25 * info["geodesic_m"]
+    json.dumps(info, allow_nan=False)
+
+
+@pytest.mark.slow
+def test_room_mazes_and_big_single_path(tmp_path):
+    """The 6 x 6 room mazes of three seeds (>= 95 % planned, every ok path <= 1.25 x the
+    geodesic, median <= 1.05) and one path on a 2032 x 2032 maze in a few seconds."""
+    from maps import room_maze
+
+    from indoornav.trajectories import plan_single
+
+    for seed in range(3):
+        cm = ClearanceMap.from_floorplan(room_maze(seed=seed), 0.18, 0.05)
+        _family_check(cm, sample_pairs(cm, np.random.default_rng(seed), 20, 2.0, 30.0), seed=seed, min_ok=0.95)
+    big = room_maze(n=24, seed=1)
+    big.meta = {"source": "room_maze:24:1"}
+    assert big.shape == (2032, 2032)
+    big.save(tmp_path / "Big")
+    t0 = time.process_time()
+    info = plan_single(tmp_path / "Big", "2.5,2.5", "20.5,18.5", tmp_path / "p", seed=1)
+    cpu = time.process_time() - t0
+    assert info["status"] == "ok" and info["length_m"] <= 1.25 * info["geodesic_m"]
+    assert cpu < 6.0  # about 2 s on an idle core

@@ -275,12 +275,13 @@ def _empty_config(tmp_path: Path) -> Path:
 
 
 def test_timeout_is_kept_with_status(cdr_dir):
-    """A planner stopped by the deterministic iteration limit reports 'timeout'; the pair stays."""
+    """A planner stopped by the deterministic iteration limit reports 'iteration_limit' (not
+    'timeout', the wall-clock limit); the pair stays."""
     plan = FloorPlan.load(cdr_dir)
     cm = ClearanceMap.from_floorplan(plan, RADIUS, 0.05)
     params = TrajectoryParams.from_config({"max_iterations": 1, "max_attempts": 2})
     ep = Episode((1.0, 4.5), (7.0, 4.5), 0.0, 9.0, 6.0)  # needs both doors: not one straight motion
     rec = plan_and_roll(PathPlanner(cm, params.planner), ep, 3, params, SPACE, 0.2)
-    assert rec.status == "timeout" and "iterations" in rec.message
+    assert rec.status == "iteration_limit" and "max_iterations = 1" in rec.message
     _, paths, _ = records_to_tables([rec], cm, params)
-    assert paths.to_pylist()[0]["status"] == "timeout"
+    assert paths.to_pylist()[0]["status"] == "iteration_limit"

@@ -45,6 +45,7 @@ from .planning import (
     resample_polyline,
     sample_pairs,
     seed_ompl,
+    shortest_route,
 )
 
 log = logging.getLogger(__name__)
@@ -407,29 +408,53 @@ class PathRecord:
 def plan_and_roll(planner: PathPlanner, episode: Episode, path_id: int, params: TrajectoryParams,
                   space: ActionSpace, success_distance: float) -> PathRecord:
     """Plan (up to max_attempts, shortest kept, replanning while length/geodesic > replan_ratio)
-    and roll the expert out. Failures come back with their status, never raise."""
+    and roll the expert out. Failures come back with their status and a message saying why,
+    never raise:
+
+    * a planner failure keeps the planner's status (``iteration_limit``: stopped by the
+      deterministic ``max_iterations``; ``timeout``: by the wall-clock ``time_limit_s``; both
+      retried; ``unreachable``, ``invalid_start`` / ``invalid_goal``, ``unknown_start`` /
+      ``unknown_goal``: not retried);
+    * ``too_long``: the shortest path of all attempts is still longer than ``replan_ratio`` x
+      the geodesic (the message gives the ratio); it is rolled out but is no demonstration;
+    * ``rollout_failed``: the expert did not reach the goal along the path.
+    """
     best = None
+    fail = None
     total_time = 0.0
+    attempts = 0
+    geo = episode.geodesic_m
+    route = getattr(episode, "route", None)
     for _ in range(params.max_attempts):
-        res = planner.plan(episode.start, episode.goal)
+        attempts += 1
+        res = planner.plan(episode.start, episode.goal, route=route)
         total_time += res.plan_time_s
         if res.status != "ok":
-            if best is None:
-                best = res
-            if res.status != "timeout":
+            fail = res
+            if res.status not in ("timeout", "iteration_limit"):
                 break
             continue
-        if best is None or best.status != "ok" or path_length(res.path) < path_length(best.path):
+        if best is None or path_length(res.path) < path_length(best.path):
             best = res
-        geo = episode.geodesic_m
         if not (np.isfinite(geo) and geo > 0) or path_length(best.path) / geo <= params.replan_ratio:
             break
-    assert best is not None
-    if best.status != "ok":
-        return PathRecord(path_id, episode, best.status, total_time, np.zeros((0, 2)), None, best.message)
+    if best is None:
+        assert fail is not None
+        msg = fail.message if attempts == 1 else f"{fail.message} (all {attempts} attempts failed)"
+        return PathRecord(path_id, episode, fail.status, total_time, np.zeros((0, 2)), None, msg)
     ro = rollout_path(planner.cmap, best.path, episode.start_yaw, space, success_distance, params.lookahead_m)
-    status = "ok" if ro.status == "ok" else ro.status
-    return PathRecord(path_id, episode, status, total_time, best.path, ro)
+    length = path_length(best.path)
+    status, message = "ok", ""
+    if ro.status != "ok":
+        status = ro.status
+        end = ro.poses[-1, :2] if len(ro.poses) else best.path[0]
+        message = (f"the expert did not reach the goal along the planned path: {len(ro.actions)} actions, "
+                   f"stopped {math.hypot(end[0] - episode.goal[0], end[1] - episode.goal[1]):.2f} m from the goal")
+    elif np.isfinite(geo) and geo > 0 and length / geo > params.replan_ratio:
+        status = "too_long"
+        message = (f"planned length {length:.2f} m = {length / geo:.3f} x the geodesic {geo:.2f} m, above "
+                   f"trajectories.replan_ratio = {params.replan_ratio} after {attempts} attempt(s)")
+    return PathRecord(path_id, episode, status, total_time, best.path, ro, message)
 
 
 STEP_COLUMNS = ("path_id", "step", "x", "y", "yaw", "row", "col", "action", "room", "room_name", "behavior",
@@ -489,7 +514,9 @@ def records_to_tables(records: list[PathRecord], cmap: ClearanceMap, params: Tra
             dense["idx"].append(np.arange(m, dtype=np.int32))
             for c in ("x", "y", "yaw", "s"):
                 dense[c].append(dp[c])
-            clr = cmap.clearance_at(dp["x"], dp["y"])
+            # exact continuous clearance, sampled every res / 4 along the planned path
+            fine = densify(rec.path, 0.25 * cmap.resolution)
+            clr = cmap.clearance_exact(fine[:, 0], fine[:, 1])
             med, mn = float(np.median(clr)), float(clr.min())
         paths["path_id"].append(rec.path_id)
         paths["start_x"].append(ep.start[0])
@@ -699,13 +726,11 @@ def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: 
     cmap = ClearanceMap.from_floorplan(plan, radius, params.margin)
     s = resolve_point(start, cmap, pixels, "start")
     g = resolve_point(goal, cmap, pixels, "goal")
-    if cmap.component_at(*s) != cmap.component_at(*g):
-        geo = math.inf
-    else:
-        geo = float(geodesic_distance_field(cmap, s)[tuple(int(v) for v in plan.world_to_pixel(*g))])
+    # one shortest-route search (a box round the two points on a large map), not a whole field
+    geo, route = shortest_route(cmap, s, g)
     if start_yaw is None:
         start_yaw = float(np.random.default_rng(derive_seed(seed, area, "single-yaw")).uniform(-math.pi, math.pi))
-    ep = Episode(s, g, float(start_yaw), geo, math.hypot(g[0] - s[0], g[1] - s[1]))
+    ep = Episode(s, g, float(start_yaw), geo, math.hypot(g[0] - s[0], g[1] - s[1]), route if len(route) else None)
     planner = PathPlanner(cmap, params.planner)
     rec = plan_and_roll(planner, ep, 0, params, space, success)
     t_steps, t_paths, t_dense = records_to_tables([rec], cmap, params)
@@ -717,10 +742,15 @@ def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: 
     write_parquet_atomic(t_paths, f"{out}.paths.parquet", metadata={**meta, "table": "paths"})
     write_parquet_atomic(t_dense, f"{out}.dense.parquet", metadata={**meta, "table": "dense"})
     drawn = [rec.path] if len(rec.path) else [np.array([s, g])]
-    write_png_atomic(f"{out}.png", render_preview(plan, scale=2, paths=drawn))
-    return {"status": rec.status, "start": s, "goal": g, "geodesic_m": geo,
-            "length_m": path_length(rec.path) if len(rec.path) else float("nan"),
-            "n_steps": 0 if rec.rollout is None else len(rec.rollout.actions), "plan_time_s": rec.plan_time_s,
+    # a large map is drawn at its own scale (a 2048 x 2048 map at scale 2 is a 50 MB picture)
+    write_png_atomic(f"{out}.png", render_preview(plan, scale=2 if max(plan.shape) <= 1024 else 1, paths=drawn))
+
+    def num(v: float) -> float | None:  # JSON has no inf / nan: null instead
+        return float(v) if np.isfinite(v) else None
+
+    return {"status": rec.status, "start": list(s), "goal": list(g), "geodesic_m": num(geo),
+            "length_m": num(path_length(rec.path)) if len(rec.path) else None,
+            "n_steps": 0 if rec.rollout is None else len(rec.rollout.actions), "plan_time_s": num(rec.plan_time_s),
             "message": rec.message, "files": [f"{out}.parquet", f"{out}.paths.parquet", f"{out}.dense.parquet", f"{out}.png"]}
 
 
