@@ -240,6 +240,15 @@ def test_invalid_points_get_the_cli_message(client, in_run):
     # outside the map
     r = client.post(f"/api/area/{AREA}/check", json={"what": "goal", "point": {"x": -1e3, "y": 5.0}})
     assert r.status_code == 422 and "outside the map" in r.get_json()["error"]
+    # an unknown cell (no scan there)
+    unknown = cmap.plan.unknown
+    assert unknown is not None and unknown.any()
+    rr, cc = np.nonzero(unknown)
+    ux, uy = (float(v) for v in cmap.plan.pixel_to_world(rr[len(rr) // 2], cc[len(cc) // 2]))
+    r = client.post(f"/api/area/{AREA}/check", json={"what": "goal", "point": {"x": ux, "y": uy}})
+    spec = r.get_json()["spec"]
+    xs, ys = (float(v) for v in spec.split(","))
+    assert r.status_code == 422 and r.get_json()["error"] == cmap.explain_invalid(xs, ys, "--goal")
 
 
 def test_unreachable_goal_marks_the_nearest_reachable_point(client, in_run):
@@ -374,9 +383,16 @@ def test_concurrent_flood_on_a_live_server(in_run):
 
 def test_serve_command_line(in_run):
     rc, _, err = run_cli(["serve", "--results", str(in_run / "results"), "--area", "Nope", "--port", "0"])
-    assert rc != 0 and "--area Nope" in err and AREA in err
+    assert rc == 2 and err.startswith("indoornav serve: --area Nope") and AREA in err
     rc, _, err = run_cli(["serve", "--results", str(in_run / "nowhere"), "--port", "0"])
-    assert rc != 0 and "floorplans" in err
+    assert rc == 2 and "floorplans" in err and "Traceback" not in err
+    import socket
+
+    with socket.socket() as busy:  # a port in use: one line, exit 2
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        rc, _, err = run_cli(["serve", "--results", str(in_run / "results"), "--port", str(busy.getsockname()[1])])
+    assert rc == 2 and "pick another --port" in err
     from indoornav.cli import build_parser
 
     with pytest.raises(SystemExit), redirect_stderr(io.StringIO()):
@@ -421,6 +437,23 @@ def server(run_dir):
         proc.wait(10)
     except subprocess.TimeoutExpired:
         proc.kill()
+    # no planning process (or its fork server) outlives the server
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _processes_mentioning(str(root)):
+        time.sleep(0.2)
+    assert not _processes_mentioning(str(root))
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                if text in (d / "cmdline").read_bytes().decode(errors="replace"):
+                    out.append(int(d.name))
+            except OSError:
+                pass
+    return out
 
 
 @pytest.mark.slow

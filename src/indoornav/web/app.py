@@ -772,10 +772,17 @@ def serve(results: str | Path = "results", config: dict[str, Any] | None = None,
 
     app = create_app(results, config, area, dataset, config_path, host=host)
     threading.Thread(target=app.extensions["indoornav"]["planner"].warm, name="warm-planner", daemon=True).start()
-    try:
+    import socket
+
+    try:  # Werkzeug would print its own advice and sys.exit(1) on a busy port
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind((host, port))
         srv = make_server(app, host, port)
-    except OSError as e:
-        raise ServeError(f"cannot listen on {host}:{port}: {e.strerror or e}; pick another --port (0 = any free)") from None
+    except (OSError, SystemExit) as e:
+        why = getattr(e, "strerror", None) or "address in use"
+        raise ServeError(f"cannot listen on {host}:{port}: {why}; pick another --port (0 = any free)") from None
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{srv.server_port}/" + (f"area/{area}" if area else "")
     print(f"indoornav serve: {url}  (results {results}; Ctrl-C stops)", flush=True)

@@ -36,14 +36,13 @@ def cli_json(info: dict[str, Any]) -> str:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from .app import ServeError, serve
+    """A ServeError (bad --results, --area, --dataset, a busy port) is a user error: the CLI
+    prints its one line and exits 2."""
+    from .app import serve
 
     cfg = plan_config(args.config)
-    try:
-        return serve(args.results, cfg, area=args.area, host=args.host, port=args.port, dataset=args.dataset,
-                     config_path=args.config)
-    except ServeError as e:
-        raise SystemExit(f"indoornav serve: {e}") from None
+    return serve(args.results, cfg, area=args.area, host=args.host, port=args.port, dataset=args.dataset,
+                 config_path=args.config)
 
 
 def add_serve(sub) -> None:
