@@ -281,3 +281,34 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
     da = Renderer(meshes["a"], cam, nthreads=1, floor_z=plans["a"].meta["floor_z"]).render(poses, ("depth",))["depth"]
     db = Renderer(meshes["b"], cam, nthreads=1, floor_z=plans["b"].meta["floor_z"]).render(poses, ("depth",))["depth"]
     assert (da > 0).mean() > 0.5 and np.abs(da - db).max() <= 2e-3
+
+
+def test_artifacts_are_the_same_bytes_on_another_machine(tmp_path, monkeypatch):
+    """Another platform, host name and folder (faked) give the same points.parquet, rooms.csv,
+    floor plan files and mesh: no platform, host or path strings in artifacts."""
+    import platform
+    import socket
+
+    from indoornav.floorplan import FloorPlanParams, build_floorplan
+    from indoornav.scenes.meshes import convert_area_meshes
+    from indoornav.scenes.synthetic import SyntheticParams, generate_area, write_area
+
+    area = generate_area("Area_9", seed=2, params=SyntheticParams.from_config(
+        {"width_range": [10.0, 11.0], "depth_range": [8.0, 9.0], "density": 300.0}))
+    files = {}
+    for k, (plat, host) in enumerate([(platform.platform(), socket.gethostname()),
+                                      ("Darwin-23.1.0-arm64-arm-64bit", "other-machine.example.org")]):
+        monkeypatch.setattr(platform, "platform", lambda *a, plat=plat, **kw: plat)
+        monkeypatch.setattr(platform, "node", lambda host=host: host)
+        monkeypatch.setattr(socket, "gethostname", lambda host=host: host)
+        d = tmp_path / f"machine_{k}" / "somewhere" / ("deeper" * k)
+        write_area(area, d / "s3dis", d / "mesh", seed=2)
+        ingest_area(d / "s3dis" / "Area_9", d / "out" / "points.parquet", d / "out" / "rooms.csv")
+        convert_area_meshes([d / "mesh" / "Area_9" / "3d" / "semantic.obj"], d / "out" / "mesh.ply",
+                            d / "out" / "mesh_labels.parquet", rooms_csv=d / "out" / "rooms.csv", points=d / "out" / "points.parquet")
+        build_floorplan(d / "out" / "points.parquet", d / "out" / "rooms.csv", FloorPlanParams()).save(d / "out" / "plan")
+        files[k] = {str(p.relative_to(d / "out")): p.read_bytes() for p in sorted((d / "out").rglob("*")) if p.is_file()}
+    assert len(files[0]) == 8 and files[0].keys() == files[1].keys()
+    for name in files[0]:
+        assert files[0][name] == files[1][name], name
+        assert b"machine_" not in files[0][name] and b"other-machine" not in files[1][name], name

@@ -10,7 +10,6 @@ import contextlib
 import hashlib
 import json
 import os
-import platform
 import sys
 import tempfile
 from pathlib import Path
@@ -162,12 +161,13 @@ def sha256_files(paths) -> str:
 
 def versions() -> dict[str, str]:
     """Versions of Python and the libraries that shape the outputs (read from package metadata,
-    without importing the heavy libraries)."""
+    without importing the heavy libraries). No platform, host or path: two machines with the
+    same versions write the same bytes."""
     from importlib import metadata
 
     from indoornav import __version__
 
-    out = {"python": sys.version.split()[0], "platform": platform.platform(terse=True), "indoornav": __version__}
+    out = {"python": sys.version.split()[0], "indoornav": __version__}
     for dist in ("numpy", "pandas", "pyarrow", "open3d", "opencv-python-headless", "torch", "ompl"):
         try:
             out[dist] = metadata.version(dist)
