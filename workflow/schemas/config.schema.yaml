@@ -126,7 +126,7 @@ properties:
       min_geodesic_m: {type: number, minimum: 0, default: 2.0, description: Shortest episode (geodesic m).}
       max_geodesic_m: {type: number, exclusiveMinimum: 0, default: 30.0, description: Longest episode (geodesic m).}
       straight_ratio: {type: number, minimum: 1, default: 1.1, description: Pairs with geodesic/euclidean below this are mostly rejected (Habitat).}
-      replan_ratio: {type: number, minimum: 1, default: 1.3, description: Replan while planned length / geodesic is above this.}
+      replan_ratio: {type: number, minimum: 1, default: 1.3, description: Replan while planned length / geodesic is above this; a path still above it after max_attempts gets status too_long.}
       max_attempts: {type: integer, minimum: 1, default: 3, description: Planner runs per pair; the shortest is kept.}
       lookahead_m: {type: number, exclusiveMinimum: 0, default: 0.6, description: Carrot distance of the path follower.}
       door_radius_m: {type: number, minimum: 0, default: 0.5, description: A step is cross_doorway within this of a door pixel or a room change.}
@@ -134,8 +134,11 @@ properties:
       dense_spacing_m: {type: number, exclusiveMinimum: 0, default: 0.05, description: Point spacing of the dense continuous path.}
       preview_paths: {type: integer, minimum: 0, default: 6, description: Paths drawn on trajectories/<area>/preview.png.}
       planner: {type: string, default: RRTConnect, description: Any OMPL geometric planner (RRTConnect, RRTstar, PRM, ...).}
-      time_limit_s: {type: number, exclusiveMinimum: 0, default: 60.0, description: Wall-clock safety limit per query.}
-      max_iterations: {type: integer, minimum: 1, default: 300000, description: Deterministic limit per query (binds first).}
+      guide: {type: string, enum: [geodesic, none], default: geodesic, description: "geodesic - the planner runs between waypoints of the shortest route, each blocked leg inside the route's corridor (the expert); none - the plain planner on the whole map (the paper's set-up)."}
+      guide_spacing_m: {type: number, exclusiveMinimum: 0, default: 3.0, description: Waypoint spacing along the shortest route (guided planner).}
+      guide_corridor_m: {type: number, exclusiveMinimum: 0, default: 1.0, description: Half-width of the route corridor the guided planner stays in (m).}
+      time_limit_s: {type: number, exclusiveMinimum: 0, default: 60.0, description: Wall-clock safety limit per query (status timeout).}
+      max_iterations: {type: integer, minimum: 1, default: 300000, description: Deterministic limit per query, all legs together (binds first; status iteration_limit).}
       range_m: {type: number, minimum: 0, default: 0.0, description: Planner step size (0 = OMPL default).}
       postprocess: {type: boolean, default: true, description: Shortcut, clearance elastic band, clearance-keeping shortcut.}
       preferred_clearance_m: {type: number, minimum: 0, default: 0.5, description: Clearance the path is pushed towards.}
