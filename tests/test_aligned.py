@@ -191,3 +191,26 @@ def test_synthetic_area_raw_passes_and_rotated_rooms_fail():
     turned = {n: rotate_room(r, a) for (n, r), a in zip(sorted(rooms.items()), angles)}
     rep = detect_aligned(turned, warn=False)
     assert rep.suspected and len(rep.overlapping_pairs) >= 2, rep
+
+
+def test_s3dis_ingest_warns_on_the_aligned_version(tmp_path):
+    """The s3dis source runs the check: rooms turned one by one are said (scenes.strict: an error)."""
+    from indoornav.scenes.s3dis import IngestError, ingest_area
+
+    good = floor_layout()
+    write_s3dis_area(tmp_path / "raw" / "Area_1", good)
+    msgs = []
+    info = ingest_area(tmp_path / "raw" / "Area_1", tmp_path / "p.parquet", tmp_path / "r.csv", warn=msgs.append)
+    assert not info["aligned_suspected"] and not any("Aligned_Version" in m for m in msgs)
+    bad = dict(good)
+    bad["office_2"] = rotate_room(good["office_2"], 45.0)
+    write_s3dis_area(tmp_path / "x" / "Area_1", bad)
+    msgs = []
+    info = ingest_area(tmp_path / "x" / "Area_1", tmp_path / "p2.parquet", tmp_path / "r2.csv", warn=msgs.append)
+    assert info["aligned_suspected"]
+    assert any("rooms do not fit together, as in the S3DIS Aligned_Version" in m and "office_2" in m
+               and "Use the raw Stanford3dDataset_v1.2" in m for m in msgs), msgs
+    f = tmp_path / "x" / "Area_1" / "hallway_1" / "Annotations" / "floor_1.txt"
+    f.write_bytes(f.read_bytes().replace(b"\x00", b" "))  # strict stops on the NUL byte first
+    with pytest.raises(IngestError, match=r"Aligned_Version.*scenes.strict: false"):
+        ingest_area(tmp_path / "x" / "Area_1", tmp_path / "p3.parquet", tmp_path / "r3.csv", strict=True)

@@ -21,6 +21,11 @@ open onto nothing, and an area floor plan built from it is wrong. Use the raw ve
 Limits: a room turned by a few degrees overlaps its neighbours by slivers that the one-cell
 erosion hides; such rooms are found only through their doors, if at all.
 
+The s3dis source runs it on every area it ingests (:func:`indoornav.scenes.s3dis.ingest_area`,
+on a subsample of each room's floor, door and wall points kept while streaming): a warning
+naming the rooms, or an error with ``scenes.strict: true``. Rotating the rooms back is not
+attempted: the Aligned_Version's angles files do not say about which point each room turned.
+
 It returns an :class:`AlignedReport` with a warning text (also issued as a Python warning
 and logged when ``warn=True``). Inputs: a mapping room name -> points (see
 :func:`detect_aligned`), an S3DIS area folder (:func:`detect_aligned_dir`) or an ingested

@@ -424,6 +424,38 @@ def read_room(
     return t, instance_start + len(kept), kept
 
 
+def _layout_sample(t, keep: int = 50_000) -> dict:
+    """A room's floor, door (per instance) and wall x-y, about ``keep`` floor points (for :func:`check_aligned`)."""
+    cls = t.column("cls").to_numpy()
+    xy = np.stack([t.column("x").to_numpy(), t.column("y").to_numpy()], axis=1).astype(np.float64)
+    inst = t.column("instance").to_numpy()
+    fl, dr, wl = cls == CLASS_ID["floor"], cls == CLASS_ID["door"], cls == CLASS_ID["wall"]
+    every = max(1, int(fl.sum()) // keep)
+    return {
+        "floor": xy[fl][::every],
+        "doors": [xy[dr & (inst == k)][::every] for k in np.unique(inst[dr])],
+        "other": xy[wl][::every],
+    }
+
+
+def check_aligned(area_dir: Path, layout: dict, warn, strict: bool) -> bool:
+    """Warn (``strict``: stop) when the rooms do not fit together, as in the S3DIS
+    Aligned_Version (each room rotated on its own), or when the path names that version."""
+    from .aligned import RAW_HINT, detect_aligned
+
+    rooms = {k: v for k, v in layout.items() if len(v["floor"])}
+    rep = detect_aligned(rooms, warn=False, where=area_dir.name) if rooms else None
+    text = rep.warning if rep is not None and rep.suspected else None
+    if text is None and any("aligned_version" in p.lower() for p in area_dir.resolve().parts):
+        text = f"{area_dir}: the path names the S3DIS Aligned_Version (rooms rotated on their own). {RAW_HINT}"
+    if text is None:
+        return False
+    if strict:
+        raise IngestError(f"{text} ({STRICT_HINT.replace('drop or repair such lines', 'go on')})")
+    _warn(warn, text)
+    return True
+
+
 def ingest_area(
     area_dir: str | os.PathLike,
     points_out: str | os.PathLike,
@@ -458,6 +490,7 @@ def ingest_area(
     from concurrent.futures import ThreadPoolExecutor
 
     dropped: dict[str, int] = {}
+    layout: dict[str, dict] = {}  # floor, doors, walls of each room (subsampled) for the Aligned check
     with ThreadPoolExecutor(max_workers=1) as pool0:
         first = pool0.submit(read_room, rooms[0], ids[rooms[0].name], inst, unknown_classes, warn, strict, dropped).result()
     # The area origin (large coordinates only): from the first room, in float64.
@@ -501,10 +534,13 @@ def ingest_area(
                 for j, a in enumerate(anns):
                     instances.append((inst + j, a.cls_name, a.index, r.name))
                 inst = inst_next
-                w.write_table(local(t, r).cast(schema), row_group_size=max(t.num_rows, 1))
+                t = local(t, r).cast(schema)
+                w.write_table(t, row_group_size=max(t.num_rows, 1))
+                layout[r.name] = _layout_sample(t)
                 n_points += t.num_rows
                 if progress:
                     progress(r.name, t.num_rows)
+    aligned = check_aligned(area_dir, layout, warn, strict)
     lines = ["id,name,type"] + [f"{ids[r.name]},{r.name},{split_room_name(r.name)[0]}" for r in rooms]
     write_text_atomic(rooms_out, "\n".join(lines) + "\n")
     if dropped:
@@ -517,4 +553,5 @@ def ingest_area(
         "n_instances": inst - 1,
         "dropped_lines": {str(Path(k).relative_to(area_dir)): v for k, v in sorted(dropped.items())},
         "world_origin": list(origin),
+        "aligned_suspected": aligned,
     }
