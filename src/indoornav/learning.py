@@ -260,7 +260,7 @@ def load_frames(index_paths: Sequence[str | os.PathLike], modalities: Sequence[s
             if m not in modalities:
                 continue
             try:
-                imgs = sh.read(m, frames)
+                imgs = sh.read_all(m) if np.array_equal(frames, np.arange(len(sh))) else sh.read(m, frames)
             except ContainerError as e:
                 raise LearningError(str(e)) from e
             if imgs.dtype != dtype or imgs.ndim != ndim:

@@ -293,9 +293,55 @@ class _ArrayInfo:
     attributes: dict
 
 
+class _ChunkCache:
+    """Decoded chunks of every open container of this process, least recently used out first,
+    within ``max_bytes`` (``INDOORNAV_CHUNK_CACHE_MB``, default 512 MiB; 0 turns it off)."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = int(max_bytes)
+        self.bytes = 0
+        self._d: collections.OrderedDict = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            a = self._d.get(key)
+            if a is not None:
+                self._d.move_to_end(key)
+            return a
+
+    def clear(self) -> None:
+        with self._lock:
+            self._d.clear()
+            self.bytes = 0
+
+    def put(self, key, arr: np.ndarray) -> None:
+        if arr.nbytes > self.max_bytes:
+            return
+        with self._lock:
+            if key in self._d:
+                return
+            self._d[key] = arr
+            self.bytes += arr.nbytes
+            while self.bytes > self.max_bytes and self._d:
+                _, old = self._d.popitem(last=False)
+                self.bytes -= old.nbytes
+
+
+CHUNK_CACHE = _ChunkCache(int(float(os.environ.get("INDOORNAV_CHUNK_CACHE_MB", "512")) * 2**20))
+
+
+def set_chunk_cache(megabytes: float) -> None:
+    """Resize this process's cache of decoded chunks (call it in a DataLoader worker_init_fn to
+    give each worker its own budget)."""
+    CHUNK_CACHE.max_bytes = int(megabytes * 2**20)
+    CHUNK_CACHE.put(("resize",), np.zeros(0))  # evicts down to the new budget
+
+
 class ShardContainer:
     """Read one ``frames.zarr.zip``: ``arrays`` (name -> info), :meth:`read` (frames by index),
-    :meth:`read_all`. Opens lazily, once per process; ``cache_chunks`` decoded chunks per array."""
+    :meth:`read_all`. Opens lazily, once per process; decoded chunks are kept in the process's
+    :data:`CHUNK_CACHE` (``cache_chunks`` is kept for callers of the earlier API and unused)."""
 
     def __init__(self, path, cache_chunks: int = 4) -> None:
         self.path = Path(path)
@@ -334,7 +380,8 @@ class ShardContainer:
             entries[zi.filename] = (off + 30 + n_name + n_extra, zi.file_size)
         self._file, self._mm, self._entries = f, mm, entries
         self._pid = os.getpid()
-        self._cache: dict[str, collections.OrderedDict] = {}
+        st = os.fstat(f.fileno())
+        self._key = (str(self.path), st.st_ino, st.st_mtime_ns, st.st_size)  # a replaced file is another key
         group = self._json("zarr.json")
         self.attributes = (group.get("attributes") or {}).get("indoornav", {})
         self.arrays: dict[str, _ArrayInfo] = {}
@@ -397,18 +444,12 @@ class ShardContainer:
 
     def chunk(self, name: str, k: int) -> np.ndarray:
         """Decoded chunk ``k`` of an array (cached)."""
-        self._ensure()
         info = self.info(name)
-        with self._lock:
-            cache = self._cache.setdefault(name, collections.OrderedDict())
-            if k in cache:
-                cache.move_to_end(k)
-                return cache[k]
-        arr = self._decode(info, k)
-        with self._lock:
-            cache[k] = arr
-            while len(cache) > max(1, self.cache_chunks):
-                cache.popitem(last=False)
+        key = (self._key, name, int(k))
+        arr = CHUNK_CACHE.get(key)
+        if arr is None:
+            arr = self._decode(info, k)
+            CHUNK_CACHE.put(key, arr)
         return arr
 
     def info(self, name: str) -> _ArrayInfo:

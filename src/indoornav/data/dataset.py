@@ -107,13 +107,29 @@ class RenderedFrames(_Base):
         return len(self.table)
 
     def __getitem__(self, i: int) -> dict:
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"frame {i} out of range 0..{len(self) - 1}")
-        i = int(i) % len(self)
-        rows = np.array([i])
-        item = {m: a[0] for m, a in self._images(rows).items()}
-        item.update({k: v[i] for k, v in self._labels.items()})
-        return self._finish(item)
+        return self.__getitems__([i])[0]
+
+    def __getitems__(self, indices) -> list[dict]:
+        """Many frames at once (the DataLoader's batched fetch): one read per shard and chunk."""
+        idx = np.asarray(indices, np.int64).reshape(-1)
+        n = len(self)
+        if idx.size and (idx.min() < -n or idx.max() >= n):
+            raise IndexError(f"frame index out of range 0..{n - 1}")
+        idx = np.where(idx < 0, idx + n, idx)
+        imgs: dict[str, list] = {m: [None] * len(idx) for m in self.modalities}
+        shard = self._shard[idx]
+        for s in np.unique(shard):
+            sel = np.flatnonzero(shard == s)
+            for m in self.modalities:
+                block = _image(m, self.shards[int(s)].read(m, self._frame[idx[sel]]))
+                for j, a in zip(sel, block):
+                    imgs[m][j] = a
+        items = []
+        for j, i in enumerate(idx):
+            item = {m: imgs[m][j] for m in self.modalities}
+            item.update({k: v[i] for k, v in self._labels.items()})
+            items.append(self._finish(item))
+        return items
 
 
 class RenderedEpisodes(_Base):
