@@ -56,7 +56,7 @@ CATALOGUE = [
     ("config-missing", lambda r: _plan(r, "--config", str(r / "nope.yaml")), "--config " + "{r}/nope.yaml: no such file"),
     ("config-typo", lambda r: _plan(r, "--config", str(r / "typo.yaml")),
      "unknown config key 'robot.radus'; did you mean 'robot.radius'?"),
-    ("config-robot-list", lambda r: _plan(r, "--config", str(r / "list.yaml")), "config key 'robot': [0.2] is not of type 'object'"),
+    ("config-robot-list", lambda r: _plan(r, "--config", str(r / "list.yaml")), "config key 'robot': [0.2] is a list; expected a mapping of keys"),
     ("config-bad-yaml", lambda r: _plan(r, "--config", str(r / "broken.yaml")), "broken.yaml line 3: not valid YAML"),
     ("config-not-mapping", lambda r: _plan(r, "--config", str(r / "scalar.yaml")), "expected a mapping of config keys"),
     ("config-empty-models", lambda r: _plan(r, "--config", str(r / "empty_models.yaml")),

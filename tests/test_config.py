@@ -38,7 +38,7 @@ CATALOGUE = [
     ("areas-twice", {"areas": ["Area_1", "Area_1"]}, "'areas' lists an area twice"),
     ("per-area-unknown", {"scenes": {"per_area": {"Area_4": {"source": "s3dis"}}}}, "'scenes.per_area.Area_4' names an area"),
     ("camera-above-robot", {"robot": {"height": 0.5, "camera_height": 0.8}}, "robot.camera_height (0.8) is above robot.height"),
-    ("robot-as-list", {"robot": [0.2]}, "config key 'robot': [0.2] is not of type 'object'"),
+    ("robot-as-list", {"robot": [0.2]}, "config key 'robot': [0.2] is a list; expected a mapping of keys"),
     ("typo", {"robot": {"radus": 0.6}}, "unknown config key 'robot.radus'; did you mean 'robot.radius'?"),
     ("paths-negative", {"trajectories": {"paths_per_area": -1}}, "config key 'trajectories.paths_per_area'"),
 ]

@@ -124,7 +124,12 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
     if errors:
         e = errors[0]
         key = ".".join(str(p) for p in e.absolute_path) or "(top level)"
-        raise ConfigError(f"{where}: config key '{key}': {e.message}")
+        msg = e.message
+        if e.validator == "type":
+            want = e.validator_value if isinstance(e.validator_value, list) else [e.validator_value]
+            words = " or ".join(_TYPE_WORDS.get(w, w) for w in want)
+            msg = f"{e.instance!r} is {_TYPE_WORDS.get(_json_type(e.instance), type(e.instance).__name__)}; expected {words}"
+        raise ConfigError(f"{where}: config key '{key}': {msg} (see config/README.md)")
     _check_semantics(config, where)
     canonical = _sorted_keys(config)
     config.clear()  # in place: the Snakefile's ``config`` object stays the same object
@@ -140,6 +145,26 @@ def _sorted_keys(obj: Any) -> Any:
     if isinstance(obj, list):
         return [_sorted_keys(v) for v in obj]
     return obj
+
+
+_TYPE_WORDS = {"object": "a mapping of keys (key: value)", "array": "a list", "string": "a string",
+               "number": "a number", "integer": "a whole number", "boolean": "true or false", "null": "null"}
+
+
+def _json_type(v: Any) -> str:
+    if isinstance(v, bool):
+        return "boolean"
+    if isinstance(v, int):
+        return "integer"
+    if isinstance(v, float):
+        return "number"
+    if isinstance(v, str):
+        return "string"
+    if isinstance(v, list):
+        return "array"
+    if isinstance(v, dict):
+        return "object"
+    return "null" if v is None else type(v).__name__
 
 
 def _near(name: str, names: Iterable[str]) -> str:
@@ -173,7 +198,7 @@ def _check_semantics(cfg: dict, where: str) -> None:
     if robot and robot.get("camera_height", 0) > robot.get("height", 1e9):
         raise ConfigError(
             f"{where}: robot.camera_height ({robot['camera_height']}) is above robot.height ({robot['height']}); "
-            "the camera sits inside the robot: lower robot.camera_height or raise robot.height"
+            "the camera must sit within the robot's height: lower robot.camera_height or raise robot.height"
         )
     res = (cfg.get("floorplan") or {}).get("resolution")
     radius = robot.get("radius") if robot else None
@@ -192,7 +217,7 @@ def _check_semantics(cfg: dict, where: str) -> None:
         if empty:
             raise ConfigError(
                 f"{where}: config key 'trajectories.paths_per_area' = {n} leaves shard_{empty[0]:03d} of "
-                f"trajectories.n_shards = {shards} without a path (paths are split {per or 0} per shard): every shard "
+                f"trajectories.n_shards = {shards} without a path ({per} per shard): every shard "
                 f"needs one (the renders and their strips read each shard); set paths_per_area to a multiple of "
                 f"n_shards (at least {shards}) or lower n_shards"
             )
