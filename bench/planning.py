@@ -76,7 +76,8 @@ def main(argv=None) -> int:
     ap.add_argument("--radius", type=float, default=0.18)
     ap.add_argument("--margin", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=42)
-    ap.add_argument("--worst", action="store_true", help="print the worst pair of each family and variant")
+    ap.add_argument("--worst", action="store_true",
+                    help="print every pair that is not ok and the worst pair of each family and variant")
     args = ap.parse_args(argv)
     seed_ompl(args.seed)
     space = ActionSpace(0.25, 10.0)
@@ -101,6 +102,9 @@ def main(argv=None) -> int:
                     rec = plan_and_roll(planner, e, k, params, space, 0.2)
                     a["n"] += 1
                     a["status"][rec.status] = a["status"].get(rec.status, 0) + 1
+                    if args.worst and rec.status != "ok":
+                        print(f"  {v}: {name} ({e.start[0]:.2f}, {e.start[1]:.2f}) -> ({e.goal[0]:.2f}, "
+                              f"{e.goal[1]:.2f}): {rec.status}: {rec.message}")
                     if len(rec.path):
                         ratio = path_length(rec.path) / e.geodesic_m
                         if rec.status == "ok":

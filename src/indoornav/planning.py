@@ -848,7 +848,7 @@ class PlannerParams:
     preferred_clearance_m: float = 0.5  # push the path up to this clearance
     clearance_weight: float = 4.0  # strength of the push (1/m), against path length
     band_spacing_m: float = 0.1  # spacing of the elastic-band points
-    band_iterations: int = 150
+    band_iterations: int = 80  # from the taut shortcut the band has settled by then (150: the same paths)
 
     @staticmethod
     def from_config(traj: dict[str, Any] | None) -> "PlannerParams":
@@ -1100,7 +1100,9 @@ class PathPlanner:
         """
         cm = self.cmap
         prm = self.params
-        short = shortcut(cm, raw)
+        # string pulling over points every 0.25 m of the raw path, not only its vertices: the
+        # jumps may end mid-segment, so a zigzag of RRT-Connect comes out nearly taut
+        short = shortcut(cm, densify(raw, 0.25))
         dense_short = densify(short, prm.band_spacing_m)
         if prm.preferred_clearance_m <= cm.required_clearance or prm.band_iterations == 0:
             return dense_short
@@ -1112,6 +1114,16 @@ class PathPlanner:
         if not cm.path_valid(keep):
             return dense_short
         return densify(keep, prm.band_spacing_m)  # keeps every vertex: the same polyline
+
+
+def _cell_clearance_pts(cmap: ClearanceMap, x, y) -> np.ndarray:
+    """``cell_clearance`` of the cells of world points (0 outside the map)."""
+    ox, oy, res, h, w, _ = cmap._fast()
+    c = np.floor((np.asarray(x, np.float64) - ox) / res)
+    r = (h - 1) - np.floor((np.asarray(y, np.float64) - oy) / res)
+    ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    cc = cmap.cell_clearance if cmap.cell_clearance is not None else np.zeros(cmap.shape)
+    return np.where(ok, cc.reshape(-1)[np.where(ok, r * w + c, 0).astype(np.intp)], 0.0)
 
 
 def _segment_samples(cmap: ClearanceMap, a: np.ndarray, b: np.ndarray):
@@ -1149,6 +1161,10 @@ def elastic_band(cmap: ClearanceMap, points: np.ndarray, preferred: float, weigh
     if len(p) < 3:
         return p if cmap.path_valid(p) else None
     max_move = 0.25 * spacing
+    # a segment of length L is valid when one end's cell is >= this + L from the busy cells:
+    # every point within L of it lies in a cell at least required + res / 4 away (a cell's
+    # points are within res * sqrt(2) of each other)
+    safe_base = cmap.required_clearance + 0.25 * cmap.resolution + math.sqrt(2.0) * cmap.resolution + 1e-9
     grid = None
     if cmap.valid.size > _WHOLE_GRAPH_CELLS:  # a large map: the gradients of the band's reach only
         h, w = cmap.shape
@@ -1173,11 +1189,18 @@ def elastic_band(cmap: ClearanceMap, points: np.ndarray, preferred: float, weigh
         mag = np.hypot(step[:, 0], step[:, 1])
         step *= np.minimum(1.0, max_move / np.maximum(mag, 1e-12))[:, None]
         old = q.copy()
-        new = q + step
-        ok = cmap.is_valid(new[:, 0], new[:, 1])
-        q[ok] = new[ok]
+        q += step
         for _ in range(len(q) + 1):
-            bad = ~_segments_valid(cmap, p)  # segment i joins p[i] and p[i + 1] (= q[i - 1], q[i])
+            # segment i joins p[i] and p[i + 1] (= q[i - 1], q[i]); only those near obstacles
+            # are checked: one whose end lies in a cell far enough from them is valid
+            ln = np.hypot(*np.diff(p, axis=0).T)
+            far = _cell_clearance_pts(cmap, p[:, 0], p[:, 1])
+            safe = np.maximum(far[:-1], far[1:]) >= safe_base + ln
+            bad = np.zeros(len(p) - 1, bool)
+            idx = np.nonzero(~safe)[0]
+            if idx.size:
+                xs, ys = _segment_samples(cmap, p[idx], p[idx + 1])
+                bad[idx] = ~cmap.is_valid(xs, ys).all(axis=1)
             if not bad.any():
                 break
             moved = np.zeros(len(p), bool)
