@@ -144,7 +144,7 @@ properties:
       preferred_clearance_m: {type: number, minimum: 0, default: 0.5, description: Clearance the path is pushed towards.}
       clearance_weight: {type: number, minimum: 0, default: 4.0, description: Strength of that push against path length (1/m).}
       band_spacing_m: {type: number, exclusiveMinimum: 0, default: 0.1, description: Point spacing of the elastic band.}
-      band_iterations: {type: integer, minimum: 0, default: 150, description: Elastic-band iterations.}
+      band_iterations: {type: integer, minimum: 0, default: 80, description: Elastic-band iterations.}
   datasets:
     type: object
     description: Dataset variants (renders), each its own set of targets.
