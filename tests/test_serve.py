@@ -304,6 +304,29 @@ def test_views_are_the_dataset_renderer(client, in_run):
     assert client.get(f"/api/area/{AREA}/frame/{doc['key']}/0/instance.png").status_code == 404
 
 
+def test_mesh_for_the_3d_view(client, in_run):
+    """The 3D view's mesh is the area's mesh without its ceiling faces, in the plan-centred frame."""
+    from indoornav.classes import CLASS_ID
+    from indoornav.mesh import load_mesh
+
+    res = in_run / "results"
+    mesh = load_mesh(res / "scenes" / AREA / "mesh.ply", res / "scenes" / AREA / "mesh_labels.parquet")
+    r = client.get(f"/api/area/{AREA}/mesh.bin")
+    assert r.status_code == 200
+    data = r.data
+    assert data[:4] == b"INM1"
+    nv, ni, total = np.frombuffer(data[4:16], "<u4")
+    assert total == mesh.n_faces
+    pos = np.frombuffer(data[16:16 + 12 * nv], "<f4").reshape(-1, 3)
+    idx = np.frombuffer(data[16 + 16 * nv:16 + 16 * nv + 4 * ni], "<u4").reshape(-1, 3)
+    keep = mesh.face_cls != CLASS_ID["ceiling"]
+    assert len(idx) == keep.sum() and keep.sum() < mesh.n_faces
+    offset = np.array(client.get(f"/api/area/{AREA}").get_json()["mesh_offset"])
+    want = mesh.vertices[mesh.triangles[keep]].astype(np.float64)
+    assert np.allclose(pos[idx].astype(np.float64) + offset, want, atol=1e-4)
+    assert client.get(f"/api/area/{CORRIDOR}/mesh.bin").status_code == 404  # no mesh: said so
+
+
 def _tree(root: Path) -> dict[str, int]:
     return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
 
@@ -480,7 +503,7 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = found[0]
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1500,1400",
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1500,1650",
               "--force-device-scale-factor=1"):
         opts.add_argument(a)
     driver = webdriver.Chrome(service=Service(found[1]), options=opts)
@@ -550,6 +573,24 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
         print(f"\nserve timings on {area} ({plan.shape[1]}x{plan.shape[0]} cells): click -> path drawn "
               f"{timings['path_ms']:.0f} ms (server {timings['server_s'] * 1000:.0f} ms), -> first frames "
               f"{timings['frames_ms']:.0f} ms; screenshot {shot}")
+
+        # the 3D view: the mesh, the path (red) and the camera (orange) drawn
+        driver.find_element(By.ID, "show3d").click()
+        wait.until(lambda d: d.execute_script("return window.indoornav3d.ready || window.indoornav3d.error"))
+        assert driver.execute_script("return window.indoornav3d.error") is None
+        counts = driver.execute_script(
+            "const v = window.indoornav3d, gl = v.gl, w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;"
+            "const px = new Uint8Array(w * h * 4); gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, px);"
+            "let mesh = 0, red = 0, orange = 0;"
+            "for (let i = 0; i < px.length; i += 4) { const r = px[i], g = px[i + 1], b = px[i + 2];"
+            "  if (Math.abs(r - 245) > 6 || Math.abs(g - 245) > 6 || Math.abs(b - 242) > 6) mesh++;"
+            "  if (r > 190 && g < 60 && b < 60) red++; if (r > 230 && g > 120 && g < 190 && b < 40) orange++; }"
+            "return [mesh / (w * h), red, orange];")
+        assert counts[0] > 0.2 and counts[1] > 50 and counts[2] > 5, counts
+        driver.execute_script("window.scrollTo(0, 0)")
+        driver.save_screenshot(str(shot))
+        if keep:
+            shutil.copyfile(shot, keep)
 
         # a click inside a wall: the CLI's message, the nearest valid point marked, the path kept
         click(*client_xy(wx, wy))

@@ -23,6 +23,8 @@ anything else is a 404 that touches nothing):
 * ``GET /api/area/<area>/frame/<key>/<step>/<modality>.png[?raw=1]``: the view at one step,
   rendered on request with the dataset's renderer and camera (``raw=1``: the dataset's PNG
   encoding, e.g. uint16 millimetres for depth; otherwise colourised for the eye);
+* ``GET /api/area/<area>/mesh.bin``: the area's mesh without ceilings for the page's 3D view
+  (see :meth:`AreaCache.mesh_bytes`);
 * ``GET /api/area/<area>/single/<key>.<ext>``: downloads (``parquet`` steps with the batch
   shards' columns, ``paths.parquet``, ``dense.parquet``, ``json`` as printed by the CLI, ``png``).
 
@@ -56,6 +58,8 @@ DOWNLOADS = {"parquet": ".parquet", "paths.parquet": ".paths.parquet", "dense.pa
              "json": ".json", "png": ".png"}
 ACTION_NAMES = {0: "STOP", 1: "MOVE_FORWARD", 2: "TURN_LEFT", 3: "TURN_RIGHT"}
 MAX_SPEC_CHARS = 100
+MAX_3D_FACES = 1_500_000  # the 3D view shows at most this many faces (every k-th beyond)
+MESH_MAGIC = b"INM1"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -151,7 +155,12 @@ class AreaCache:
 
     def _warm(self) -> None:
         try:
-            self.renderer()
+            r = self.renderer()
+            rr, cc = np.nonzero(self.cmap.valid)
+            if rr.size:  # one view: compiled kernels are compiled now, not on the first click
+                x, y = self.plan.pixel_to_world(rr[0], cc[0])
+                with self._render_lock:
+                    r.render(np.array([[float(x), float(y), 0.0]]), self.settings.dataset.modalities)
         except Exception:  # reported on the first frame request
             log.exception("%s: building the renderer failed", self.area)
 
@@ -187,6 +196,7 @@ class AreaCache:
                         "fov_deg": float(ds.fov_deg), "modalities": list(ds.modalities),
                         "camera_height": self.settings.camera_height},
             "seed": self.settings.seed,
+            "mesh_offset": list(self.mesh_offset()),
         }
 
     def preview_png(self, scale: int) -> bytes:
@@ -212,6 +222,40 @@ class AreaCache:
                 # as render_shard: the camera is camera_height above the floor plan's floor
                 self._renderer = Renderer(mesh, cam, nthreads=1, floor_z=None if floor_z is None else float(floor_z))
             return self._renderer
+
+    def mesh_bytes(self) -> bytes:
+        """The mesh for the 3D view, ceilings left out so that one looks in from above.
+
+        Layout (little-endian): ``INM1``, uint32 vertices, uint32 indices, uint32 faces of the
+        full mesh; float32 x, y, z per vertex relative to :meth:`mesh_offset`; uint8 r, g, b, a
+        per vertex; uint32 triangle indices.
+        """
+        from ..classes import CLASS_ID
+
+        with self._lock:
+            cached = getattr(self, "_mesh_bytes", None)
+        if cached is not None:
+            return cached
+        mesh = self.renderer().mesh
+        keep = np.flatnonzero(mesh.face_cls != CLASS_ID["ceiling"])
+        if len(keep) > MAX_3D_FACES:
+            keep = keep[:: int(math.ceil(len(keep) / MAX_3D_FACES))]
+        tri = mesh.triangles[keep]
+        used, inv = np.unique(tri.reshape(-1), return_inverse=True)
+        ox, oy, oz = self.mesh_offset()
+        pos = (mesh.vertices[used].astype(np.float64) - (ox, oy, oz)).astype("<f4")
+        rgba = np.concatenate([mesh.vertex_colors[used], np.full((len(used), 1), 255, np.uint8)], axis=1)
+        head = MESH_MAGIC + np.array([len(used), inv.size, mesh.n_faces], "<u4").tobytes()
+        data = head + pos.tobytes() + rgba.astype(np.uint8).tobytes() + inv.astype("<u4").tobytes()
+        with self._lock:
+            self._mesh_bytes = data
+        return data
+
+    def mesh_offset(self) -> tuple[float, float, float]:
+        """World point subtracted from the 3D view's vertices: the plan's centre on the floor."""
+        xmin, xmax, ymin, ymax = self.plan.extent()
+        return (round((xmin + xmax) / 2, 3), round((ymin + ymax) / 2, 3),
+                round(float(self.plan.meta.get("floor_z", 0.0) or 0.0), 3))
 
     def views(self, key: str, step: int, pose: np.ndarray) -> dict[str, np.ndarray]:
         ck = (key, step)
@@ -397,6 +441,8 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
                     del caches[k]
                 c = caches[(name, mtime)] = AreaCache(s, name)
             return c
+
+    app.extensions["indoornav"]["get_area"] = get_area
 
     def single_dir(name: str) -> Path:
         return s.results / "single" / name
@@ -628,6 +674,11 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
             png = encode_png(img)
         return Response(png, mimetype="image/png", headers={"Cache-Control": "max-age=3600"})
 
+    @app.get("/api/area/<name>/mesh.bin")
+    def api_mesh(name: str):
+        c = get_area(name)
+        return Response(c.mesh_bytes(), mimetype="application/octet-stream", headers={"Cache-Control": "max-age=600"})
+
     @app.get("/api/area/<name>/single/<filename>")
     def api_download(name: str, filename: str):
         get_area(name)
@@ -771,7 +822,18 @@ def serve(results: str | Path = "results", config: dict[str, Any] | None = None,
     import sys
 
     app = create_app(results, config, area, dataset, config_path, host=host)
-    threading.Thread(target=app.extensions["indoornav"]["planner"].warm, name="warm-planner", daemon=True).start()
+    ext = app.extensions["indoornav"]
+    threading.Thread(target=ext["planner"].warm, name="warm-planner", daemon=True).start()
+    names = _area_names(ext["settings"])
+    if len(names) == 1:  # --area (or a run of one area): its plan, mesh and renderer load now
+
+        def _load() -> None:
+            try:
+                ext["get_area"](names[0])
+            except Exception:  # reported on the first request
+                log.exception("loading %s failed", names[0])
+
+        threading.Thread(target=_load, name="warm-area", daemon=True).start()
     import socket
 
     try:  # Werkzeug would print its own advice and sys.exit(1) on a busy port

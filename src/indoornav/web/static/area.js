@@ -10,6 +10,8 @@ const state = { meta: null, start: null, goal: null, result: null, frame: 0, wan
   busy: false };
 // Timings of the last plan, read by the browser test: click -> path drawn, -> first frames.
 window.indoornavTimings = {};
+window.indoornavState = state;
+function emit(name, detail) { document.dispatchEvent(new CustomEvent("indoornav:" + name, { detail })); }
 
 function toSvg(x, y) {
   const m = state.meta;
@@ -73,6 +75,7 @@ function clearAll() {
   $("path").setAttribute("points", "");
   show($("result"), false); show($("frames"), false); show($("noframes"), false);
   message("");
+  emit("path", null);
   setHint("click a start on the floor plan");
 }
 
@@ -189,6 +192,7 @@ function drawResult(doc) {
   }
   $("cli").textContent = doc.cli;
   show($("result"), true);
+  emit("path", doc);
   if (doc.status !== "ok") {
     message(doc.message, doc.nearest, doc.status === "unreachable" ? doc.goal : null);
     setHint(doc.status + ": click a new start");
@@ -244,6 +248,7 @@ function loadFrame(k, t0) {
     ` \u00b7 ${st.behavior || "\u2014"} \u00b7 ${st.room_name || "no room"}`;
   place("pose", st.x, st.y);
   heading("pose-heading", st.yaw, 14);
+  emit("pose", st);
 }
 
 async function init() {
@@ -253,6 +258,7 @@ async function init() {
   const meta = await r.json();
   if (!r.ok) { setHint(meta.error || "unknown area"); return; }
   state.meta = meta;
+  emit("meta", meta);
   const W = meta.width * meta.scale, H = meta.height * meta.scale;
   const svg = $("overlay");
   svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
