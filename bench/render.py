@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from indoornav.floorplan import FloorPlan  # noqa: E402
-from indoornav.io import write_json_atomic  # noqa: E402
+from indoornav.artifacts import write_json_atomic  # noqa: E402
 from indoornav.mesh import load_mesh, save_mesh  # noqa: E402
 from indoornav.rendering import SHARD_BATCH_RAYS, CameraSpec, DatasetSpec, Renderer, render_shard  # noqa: E402
 

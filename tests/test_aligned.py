@@ -133,7 +133,7 @@ def test_area_folder_and_points_inputs(tmp_path):
     import pyarrow as pa
 
     from indoornav.classes import CLASS_ID
-    from indoornav.io import write_parquet_atomic
+    from indoornav.artifacts import write_parquet_atomic
 
     good = floor_layout()
     write_s3dis_area(tmp_path / "raw" / "Area_1", good)

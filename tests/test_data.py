@@ -12,7 +12,7 @@ import pytest
 from indoornav.data import ContainerError, ShardContainer, ShardWriter, open_shard
 from indoornav.data.container import CONTAINER_NAME, modality_specs
 from indoornav.floorplan import FloorPlan
-from indoornav.io import sha256_file
+from indoornav.artifacts import sha256_file
 from indoornav.mesh import save_mesh
 from indoornav.rendering import DatasetSpec, Renderer, render_shard, world_to_camera
 

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from indoornav.data import open_shard
-from indoornav.io import read_png
+from indoornav.artifacts import read_png
 from indoornav.mesh import load_mesh
 
 from test_data import rendered  # noqa: F401  (the module fixture: two rendered shards)

@@ -70,7 +70,7 @@ def test_bad_parameters_name_the_key(key, value):
 def test_area_without_floor_points_is_a_clear_error(tmp_path):
     import pyarrow as pa
 
-    from indoornav.io import write_parquet_atomic
+    from indoornav.artifacts import write_parquet_atomic
 
     n = 100
     t = pa.table({"x": np.zeros(n, np.float32), "y": np.zeros(n, np.float32), "z": np.zeros(n, np.float32),
@@ -107,7 +107,7 @@ def test_sparse_occluded_scan_gives_the_true_free_space(tmp_path, seed):
     """About 100 floor points per m^2 with scan shadows behind furniture (one scanner per room):
     free-space IoU >= 0.9 against ground truth at the default 0.05 m and one connected free space."""
     from indoornav.floorplan import free_space_iou
-    from indoornav.io import write_parquet_atomic
+    from indoornav.artifacts import write_parquet_atomic
     from indoornav.scenes.synthetic import SyntheticParams, generate_area, ground_truth_free, sparse_scan_points
 
     area = generate_area(f"Area_{seed}", seed=seed, params=SyntheticParams.from_config(SPARSE))
@@ -134,7 +134,7 @@ def test_sparse_occluded_scan_gives_the_true_free_space(tmp_path, seed):
 
 
 def test_unknown_is_205_in_the_png_and_never_free(tmp_path):
-    from indoornav.io import read_png
+    from indoornav.artifacts import read_png
 
     plan = _plan()
     unknown = np.zeros(plan.shape, bool)

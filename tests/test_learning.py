@@ -18,7 +18,7 @@ import pytest
 
 from indoornav.actions import BEHAVIORS, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action
 from indoornav.evaluation import PlanRaycastRenderer, World, two_room_plan
-from indoornav.io import write_parquet_atomic, write_png_atomic
+from indoornav.artifacts import write_parquet_atomic, write_png_atomic
 from indoornav.learning import (
     IGNORE,
     FrameDataset,
@@ -130,7 +130,7 @@ def test_load_frames_and_split(shard, tmp_path):
     # loader sorts by (path_id, step); the shard was written in that order
     assert np.array_equal(data.action, df.action.to_numpy(np.int64))
     assert data.depth.dtype == np.uint16 and data.rgb.dtype == np.uint8
-    from indoornav.io import read_png
+    from indoornav.artifacts import read_png
 
     assert np.array_equal(data.depth[5], read_png(shard.parent / df.depth[5]))
     rho, phi = point_goal(df.x[5], df.y[5], df.yaw[5], df.goal_x[5], df.goal_y[5])
@@ -225,7 +225,7 @@ def test_dagger_then_closed_loop_evaluation(shard, tmp_path):
     """BC -> DAgger in the training area -> both evaluated with the baselines on a held-out area,
     twice: same bytes."""
     from indoornav.evaluation import dagger_stage, evaluate_stage
-    from indoornav.io import read_png
+    from indoornav.artifacts import read_png
     from indoornav.rendering import CameraSpec
 
     bc = tmp_path / "models" / "bc" / "checkpoint.pt"

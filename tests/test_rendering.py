@@ -11,7 +11,7 @@ import pytest
 from indoornav.actions import MOVE_FORWARD, STOP, TURN_LEFT
 from indoornav.classes import CLASS_ID
 from indoornav.floorplan import FloorPlan
-from indoornav.io import read_parquet_metadata, read_png, sha256_file
+from indoornav.artifacts import read_parquet_metadata, read_png, sha256_file
 from indoornav.data import open_shard
 from indoornav.keyframes import KeyframeSpec, select_keyframes
 from indoornav.mesh import LabelledMesh, save_mesh

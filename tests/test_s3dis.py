@@ -235,7 +235,7 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
     """Georeferenced coordinates (a UTM-like 5e6 m offset) are re-centred on an area origin
     stored in the metadata: same floor plan, same expert trajectories, same rendered depth."""
     from indoornav.floorplan import FloorPlanParams, build_floorplan
-    from indoornav.io import read_parquet_metadata
+    from indoornav.artifacts import read_parquet_metadata
     from indoornav.rendering import CameraSpec, Renderer
     from indoornav.scenes.meshes import convert_area_meshes
     from indoornav.scenes.synthetic import SyntheticParams, generate_area, write_area

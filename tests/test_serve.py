@@ -141,7 +141,7 @@ def run_cli(argv: list[str]) -> tuple[int, str, str]:
 
 def test_areas_meta_and_floorplan_image(client, in_run):
     from indoornav.floorplan import FloorPlan, render_preview
-    from indoornav.io import read_png
+    from indoornav.artifacts import read_png
 
     doc = client.get("/api/areas").get_json()
     assert [a["area"] for a in doc["areas"]] == [AREA, CORRIDOR]
@@ -267,7 +267,7 @@ def test_unreachable_goal_marks_the_nearest_reachable_point(client, in_run):
 
 def test_views_are_the_dataset_renderer(client, in_run):
     """A raw view from the page equals the frame render_shard writes for the same step."""
-    from indoornav.io import read_png
+    from indoornav.artifacts import read_png
     from indoornav.rendering import DatasetSpec, frame_file, render_shard
 
     cmap = area_cmap(in_run)

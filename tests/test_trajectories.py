@@ -15,7 +15,7 @@ import pytest
 
 from indoornav.actions import BEHAVIORS, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action
 from indoornav.floorplan import FloorPlan
-from indoornav.io import read_parquet_metadata, read_png, sha256_file
+from indoornav.artifacts import read_parquet_metadata, read_png, sha256_file
 from indoornav.planning import ClearanceMap, Episode, PathPlanner, PlannerParams, PlanningError, seed_ompl
 from indoornav.trajectories import (
     ExpertPolicy,

@@ -93,7 +93,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_hash(args: argparse.Namespace) -> int:
     from .cli import UsageError
     from .hashing import format_hashes, hash_tree
-    from .io import sha256_file
+    from .artifacts import sha256_file
 
     target = Path(args.results)
     if target.is_file():

@@ -40,7 +40,7 @@ from .actions import (
     wrap_angle,
 )
 from .floorplan import FloorPlan
-from .io import derive_seed, versions, write_json_atomic, write_parquet_atomic, write_png_atomic
+from .artifacts import derive_seed, versions, write_json_atomic, write_parquet_atomic, write_png_atomic
 
 log = logging.getLogger(__name__)
 

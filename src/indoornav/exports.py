@@ -83,7 +83,7 @@ def export_pngs(index_paths: Sequence[str | os.PathLike], out_dir: str | os.Path
     and :class:`indoornav.data.Shard` also read). Depth as uint16 mm, instance as uint16
     (65535 = no hit), room as uint16."""
     from .data import find_shards, open_shard
-    from .io import write_parquet_atomic
+    from .artifacts import write_parquet_atomic
     from .rendering import encode_for_png, frame_file
 
     out_dir = Path(out_dir)
@@ -312,7 +312,7 @@ def habitat_rotation(yaw: float) -> list[float]:
 def write_glb(mesh, path: str | os.PathLike) -> None:
     """The mesh as binary glTF 2.0 in Habitat's y-up frame: positions, uint32 indices, vertex
     colours (COLOR_0, normalised uint8 RGBA); written atomically."""
-    from .io import write_bytes_atomic
+    from .artifacts import write_bytes_atomic
 
     pos = to_habitat(mesh.vertices).astype(np.float32)
     idx = np.ascontiguousarray(mesh.triangles, np.uint32)
@@ -386,7 +386,7 @@ def export_habitat(paths_files: Sequence[str | os.PathLike], mesh_ply, mesh_labe
                    glb_out, area: str, scene_id: str | None = None) -> dict:
     """``{area}.json.gz`` (PointNav v1 episodes) and ``{area}.glb`` (the scene)."""
     from .floorplan import FloorPlan
-    from .io import write_bytes_atomic
+    from .artifacts import write_bytes_atomic
     from .mesh import load_mesh
 
     plan = FloorPlan.load(floorplan_dir)

@@ -41,7 +41,7 @@ import numpy as np
 import yaml
 
 from .classes import CLASS_COLORS, CLASS_ID, CLASSES, DEFAULT_IGNORED_CLASSES
-from .io import read_parquet_metadata, read_png, sha256_file, write_png_atomic, write_text_atomic
+from .artifacts import read_parquet_metadata, read_png, sha256_file, write_png_atomic, write_text_atomic
 
 FREE_VALUE = 255
 BUSY_VALUE = 0

@@ -11,7 +11,7 @@ import hashlib
 import os
 from pathlib import Path
 
-from .io import sha256_file
+from .artifacts import sha256_file
 
 NON_DETERMINISTIC = (".timings.parquet", ".log", ".tsv")
 SKIP_DIRS = {".snakemake", "__pycache__"}

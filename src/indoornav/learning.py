@@ -32,7 +32,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .actions import BEHAVIOR_ID, BEHAVIORS, N_ACTIONS, wrap_angle
-from .io import atomic_path, derive_seed, read_png, versions, write_png_atomic, write_text_atomic
+from .artifacts import atomic_path, derive_seed, read_png, versions, write_png_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
 

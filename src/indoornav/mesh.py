@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path, write_parquet_atomic
+from .artifacts import atomic_path, write_parquet_atomic
 
 
 @dataclass

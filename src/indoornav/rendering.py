@@ -750,7 +750,7 @@ def render_shard(
 
     from .data.container import ShardWriter, modality_specs
     from .floorplan import FloorPlan
-    from .io import sha256_file, sha256_files, versions, write_parquet_atomic
+    from .artifacts import sha256_file, sha256_files, versions, write_parquet_atomic
     from .mesh import load_mesh
 
     steps_path, out_dir = Path(steps_path), Path(out_dir)
@@ -907,7 +907,7 @@ def frame_strip(
 
 
 def save_frame_strip(shard_dir, out_path, **kw) -> None:
-    from .io import write_png_atomic
+    from .artifacts import write_png_atomic
 
     write_png_atomic(out_path, frame_strip(shard_dir, **kw))
 
@@ -918,7 +918,7 @@ def summarize_renders(frames_paths: Sequence, out_json, dataset: str | None = No
 
     import pyarrow.parquet as pq
 
-    from .io import read_parquet_metadata, write_json_atomic
+    from .artifacts import read_parquet_metadata, write_json_atomic
 
     per_area: dict[str, dict] = {}
     camera = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .io import write_text_atomic
+from .artifacts import write_text_atomic
 
 METRICS = ("episodes", "success", "spl", "soft_spl", "final_geodesic", "final_euclidean", "collisions", "steps")
 

@@ -32,7 +32,7 @@ import numpy as np
 from .actions import BEHAVIORS, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action, wrap_angle
 from .classes import split_room_name
 from .floorplan import FloorPlan
-from .io import derive_seed, sha256_file, versions, write_parquet_atomic
+from .artifacts import derive_seed, sha256_file, versions, write_parquet_atomic
 from .planning import (
     ClearanceMap,
     Episode,
@@ -716,7 +716,7 @@ def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: 
     """Single-path mode: plan one path, roll it out, write ``{out}.parquet`` (steps),
     ``{out}.paths.parquet``, ``{out}.dense.parquet`` and ``{out}.png`` (start blue, goal green)."""
     from .floorplan import render_preview
-    from .io import write_png_atomic
+    from .artifacts import write_png_atomic
 
     params = TrajectoryParams.from_config(trajectories)
     radius = _robot(robot)

@@ -75,7 +75,7 @@ class Shard:
     def __init__(self, index_path: str | os.PathLike, cache_chunks: int = 4) -> None:
         import pandas as pd
 
-        from ..io import read_parquet_metadata
+        from ..artifacts import read_parquet_metadata
 
         self.index_path = Path(index_path)
         if not self.index_path.is_file():
@@ -106,7 +106,7 @@ class Shard:
             raise ContainerError(f"{self.index_path}: modality {modality!r} not rendered; it holds {self.modalities}")
         if self.container is not None:
             return self.container.read(modality, frames)
-        from ..io import read_png
+        from ..artifacts import read_png
 
         idx = np.atleast_1d(np.asarray(frames, np.int64))
         names = self.frames[modality].to_numpy()

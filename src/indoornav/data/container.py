@@ -240,7 +240,7 @@ class ShardWriter:
             self._zip.close()
             with open(self._tmp, "rb+") as f:
                 os.fsync(f.fileno())
-            from ..io import _UMASK
+            from ..artifacts import _UMASK
 
             os.chmod(self._tmp, 0o666 & ~_UMASK)
             os.replace(self._tmp, self.path)

@@ -134,7 +134,7 @@ class SequenceBuilder:
 
 
 def split_episodes(seqs: Sequences, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    from ..io import derive_seed
+    from ..artifacts import derive_seed
 
     keys = np.array(sorted(set(seqs.key)), dtype=object)
     rng = np.random.default_rng(derive_seed(seed, "val_split"))
@@ -266,7 +266,7 @@ def train_sequences(seqs: Sequences, out_dir: str | os.PathLike, mcfg: dict, lcf
     import torch
 
     from .. import learning as L
-    from ..io import derive_seed
+    from ..artifacts import derive_seed
     from .models import build_model
 
     out_dir = Path(out_dir)

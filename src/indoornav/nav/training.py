@@ -25,7 +25,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..actions import ActionSpace
-from ..io import derive_seed
+from ..artifacts import derive_seed
 from .sequences import IGNORE, SequenceBuilder, Sequences, train_sequences
 
 log = logging.getLogger(__name__)

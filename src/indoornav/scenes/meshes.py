@@ -17,7 +17,7 @@ def convert_area_meshes(obj_paths, out_ply, out_labels, rooms_csv=None, points=N
 
     ``points``: the area's ``points.parquet``, whose ``world_origin`` (large coordinates
     re-centred at ingest) is subtracted from the vertices so that mesh and points agree."""
-    from ..io import read_parquet_metadata
+    from ..artifacts import read_parquet_metadata
     from .stanford2d3ds import read_room_map, read_semantic_obj
 
     origin = None

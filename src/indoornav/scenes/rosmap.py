@@ -31,7 +31,7 @@ import yaml
 
 from ..classes import CLASS_COLORS, CLASS_ID
 from ..floorplan import FloorPlan, FloorPlanError
-from ..io import sha256_file, write_text_atomic
+from ..artifacts import sha256_file, write_text_atomic
 from ..mesh import LabelledMesh, save_mesh
 
 log = logging.getLogger(__name__)
@@ -188,7 +188,7 @@ def write_ros_map(
     plan: FloorPlan, yaml_path: str | os.PathLike, negate: int = 0, image_name: str | None = None
 ) -> Path:
     """Write a plan as a map_server pair (P5 pgm + yaml): free 254, busy 0 (inverted if negate)."""
-    from ..io import write_bytes_atomic
+    from ..artifacts import write_bytes_atomic
 
     yml = Path(yaml_path)
     name = image_name or yml.with_suffix(".pgm").name
@@ -336,7 +336,7 @@ def convert_ros_map(
     m^2) a ``points.parquet`` sampled from that mesh so the usual floor-plan builder runs;
     with ``floorplan_dir`` the map itself is saved there as the floor plan (exact).
     """
-    from ..io import derive_seed
+    from ..artifacts import derive_seed
     from .stanford2d3ds import sample_mesh_points, write_points
 
     plan = load_ros_map(yaml_path)

@@ -47,7 +47,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ..classes import CLASS_ALIASES, CLASS_ID, CLASSES, ROOM_TYPES, room_ids, split_room_name
-from ..io import atomic_path, write_text_atomic
+from ..artifacts import atomic_path, write_text_atomic
 from . import frame as _frame
 
 log = logging.getLogger(__name__)
@@ -469,7 +469,7 @@ def ingest_area(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ..io import versions
+    from ..artifacts import versions
 
     if unknown_classes not in ("clutter", "error"):
         raise IngestError(f"scenes.unknown_classes = {unknown_classes!r}: expected 'clutter' or 'error'")

@@ -114,7 +114,7 @@ def export_mesh(scene_dir, out_ply, out_labels, area: str, source: str) -> None:
             f"scenes.per_area.{area}: the {source} source has no mesh, and renders need one; set "
             f"scenes.per_area.{area}.reconstruct: poisson (or ball_pivoting) to build one from the points"
         )
-    from ..io import atomic_path
+    from ..artifacts import atomic_path
 
     for src, dst in ((ply, out_ply), (labels, out_labels)):
         with atomic_path(dst) as tmp:

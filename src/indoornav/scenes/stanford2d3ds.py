@@ -666,7 +666,7 @@ def write_semantic_obj(
     name. Faces keep their order (a ``usemtl`` line wherever the material changes), vertices
     are written as ``v x y z r g b`` with 6 decimals and colours as floats in 0..1.
     """
-    from ..io import atomic_path
+    from ..artifacts import atomic_path
 
     obj_path = Path(obj_path)
     m = mesh.n_faces
@@ -713,7 +713,7 @@ def write_semantic_obj(
     for k, name in enumerate(uniq):
         c = pal[int(mesh.face_cls[first[k]])] if m else pal[CLASS_ID["clutter"]]
         lines.append(f"newmtl {name}\nKd {c[0]:.6f} {c[1]:.6f} {c[2]:.6f}\n")
-    from ..io import write_text_atomic
+    from ..artifacts import write_text_atomic
 
     write_text_atomic(mtl_path, "".join(lines))
     return obj_path, mtl_path
@@ -732,7 +732,7 @@ def convert_area_mesh(
     Room ids come from ``rooms_csv`` when given (so they agree with the points), else from the
     mesh's own room names; ``out_rooms_csv`` (optional) receives the rooms table.
     """
-    from ..io import write_text_atomic
+    from ..artifacts import write_text_atomic
 
     room_map = read_room_map(rooms_csv) if rooms_csv is not None and Path(rooms_csv).is_file() else None
     mesh, rooms = read_semantic_obj(obj_path, area_name=area_name, room_map=room_map)
@@ -864,7 +864,7 @@ def write_points(
     """Write a point table as points.parquet (row groups of ``row_group`` rows, provenance in metadata)."""
     import pyarrow.parquet as pq
 
-    from ..io import atomic_path, versions
+    from ..artifacts import atomic_path, versions
 
     meta = {"versions": versions(), "seed": seed, **(extra or {})}
     import json
@@ -884,7 +884,7 @@ def mesh_to_scene(
 ) -> dict:
     """One call for a scenes rule on a 2D-3D-S area with no S3DIS points: writes
     ``mesh.ply``, ``mesh_labels.parquet``, ``rooms.csv`` and ``points.parquet`` (sampled) into ``out_dir``."""
-    from ..io import derive_seed, write_text_atomic
+    from ..artifacts import derive_seed, write_text_atomic
 
     out_dir = Path(out_dir)
     room_map = read_room_map(rooms_csv) if rooms_csv is not None and Path(rooms_csv).is_file() else None
@@ -982,7 +982,7 @@ def compare_mesh_floorplan(
     import tempfile
 
     from ..floorplan import FloorPlan, build_floorplan
-    from ..io import write_json_atomic
+    from ..artifacts import write_json_atomic
     from ..mesh import load_mesh
 
     mesh = load_mesh(ply_path, labels_path)

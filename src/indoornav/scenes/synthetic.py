@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..classes import CLASS_ID, DEFAULT_IGNORED_CLASSES
-from ..io import atomic_path, derive_seed, write_json_atomic
+from ..artifacts import atomic_path, derive_seed, write_json_atomic
 from ..mesh import LabelledMesh
 
 # Base colours (RGB) per class; instances vary around them.

@@ -536,7 +536,7 @@ def unlabelled_to_scene(
     ``frame.json`` (the transform and heights) and, when the source is a mesh or
     ``reconstruct`` is ``"poisson"`` / ``"ball_pivoting"``, ``mesh.ply`` + ``mesh_labels.parquet``.
     Without a mesh, renders cannot run for this scene (the floor plan and trajectories can)."""
-    from ..io import write_json_atomic, write_text_atomic
+    from ..artifacts import write_json_atomic, write_text_atomic
     from ..mesh import save_mesh
     from .stanford2d3ds import write_points
 

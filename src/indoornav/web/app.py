@@ -561,7 +561,7 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
 
         import pandas as pd
 
-        from ..io import write_text_atomic
+        from ..artifacts import write_text_atomic
         from ..planning import PlanningError
         from ..rendering import keyframe_mask, load_steps
         from ..trajectories import resolve_point
@@ -693,7 +693,7 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
 
 # Imported once by the fork server, so that a plan's child starts with them (an import that
 # fails is skipped by multiprocessing). Nothing here draws an OMPL random number.
-PRELOAD = ["indoornav.trajectories", "indoornav.planning", "indoornav.floorplan", "indoornav.io", "ompl.base",
+PRELOAD = ["indoornav.trajectories", "indoornav.planning", "indoornav.floorplan", "indoornav.artifacts", "ompl.base",
            "ompl.geometric", "ompl.util", "numpy", "pandas", "pyarrow", "pyarrow.parquet", "scipy.ndimage",
            "scipy.sparse", "scipy.sparse.csgraph", "cv2", "yaml"]
 
