@@ -10,7 +10,9 @@ exists (see bench/blender_render.py).
 
 Prints one line per (mesh, size, nthreads): frames/s of the bare cast, of rays+cast+shade and of
 the whole path (from the first ray to the container renamed into place), whole/cast (goal >= 0.8)
-and the job's setup beside it (mesh hash, frame selection, Embree scene, frames.parquet), then the container's bytes per frame beside PNG's
+and the job's setup beside it (mesh hash, frame selection, Embree scene, frames.parquet), the
+CPU milliseconds per frame of the cast and of the whole job (all threads; a measure of work that
+load does not change much), then the container's bytes per frame beside PNG's
 (level 1, encoded in memory only); writes the numbers to --json. ``nthreads`` is Embree's thread
 count; the writer compresses on one thread beside it. The load average is printed: the machine
 is shared, so compare only numbers of one run.
@@ -102,6 +104,14 @@ def sample_poses(n: int, seed: int, rects=None, plan: FloorPlan | None = None) -
     return np.stack([x, y, rng.uniform(-math.pi, math.pi, n)], axis=1)
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process, all its threads (Embree's, the writer's)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def bare_cast_seconds(renderer: Renderer, poses: np.ndarray) -> float:
     """Seconds spent in cast_rays alone, with the same batching as render_shard."""
     cam = renderer.camera
@@ -139,10 +149,10 @@ def blender(ply: Path, poses: np.ndarray, floor_z: float, size: int, fov: float,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=2048, help="about one default shard")
+    ap.add_argument("--frames", type=int, default=1024, help="frames per pass")
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--repeat", type=int, default=5, help="best of this many interleaved runs")
     ap.add_argument("--fov", type=float, default=90.0)
     ap.add_argument("--seed", type=int, default=42)
     ap.add_argument("--area", default="Area_1")
@@ -205,31 +215,36 @@ def main(argv=None) -> int:
                                                          "modalities": ["rgb", "depth", "semantic"],
                                                          "keyframes": {"mode": "every_k", "every_k": 1}})
                 renderer.max_rays = SHARD_BATCH_RAYS  # the batches render_shard uses
-                cast_s, whole_s, render_s, job_s = [], [], [], []
-                for _ in range(args.repeat):
+                cast_s, whole_s, render_s, job_s, cast_cpu, whole_cpu = [], [], [], [], [], []
+                for _ in range(args.repeat):  # the three interleaved, best of each (the machine may be shared)
+                    c0 = cpu_seconds()
                     cast_s.append(bare_cast_seconds(renderer, poses))
+                    cast_cpu.append(cpu_seconds() - c0)
                     t = time.perf_counter()
                     renderer.render(poses, stored=True)
                     render_s.append(time.perf_counter() - t)
-                    t = time.perf_counter()
+                    t, c0 = time.perf_counter(), cpu_seconds()
                     summ = render_shard(work / "steps.parquet", work / "scene" / "mesh.ply",
                                         work / "scene" / "mesh_labels.parquet", work / "fp", work / "out",
                                         spec, camera_height=CAMERA_HEIGHT, nthreads=nt, area="bench", shard="0",
                                         mesh=mesh)
                     job_s.append(time.perf_counter() - t)
+                    whole_cpu.append(cpu_seconds() - c0)
                     whole_s.append(summ["seconds"])
                 row = {
                     "mesh": src, "triangles": mesh.n_faces, "size": size, "nthreads": nt, "frames": n,
                     "cast_fps": n / min(cast_s), "render_fps": n / min(render_s), "whole_fps": n / min(whole_s),
                     "setup_s": min(j - w for j, w in zip(job_s, whole_s)),
+                    "cast_cpu_ms_per_frame": 1e3 * min(cast_cpu) / n, "job_cpu_ms_per_frame": 1e3 * min(whole_cpu) / n,
                     "container_bytes_per_frame": summ["bytes"] / n, "load_average": os.getloadavg()[0],
                 }
                 row["whole_over_cast"] = row["whole_fps"] / row["cast_fps"]
                 rows.append(row)
                 print(f"  {size}x{size} nthreads={nt}: bare cast {row['cast_fps']:7.1f} f/s | rays+cast+shade "
                       f"{row['render_fps']:7.1f} f/s | whole path {row['whole_fps']:7.1f} f/s | whole/cast "
-                      f"{row['whole_over_cast']:.2f} | + setup {row['setup_s']:.2f} s | load {row['load_average']:.2f}",
-                      flush=True)
+                      f"{row['whole_over_cast']:.2f} | + setup {row['setup_s']:.2f} s | cpu ms/frame cast "
+                      f"{row['cast_cpu_ms_per_frame']:.2f} job {row['job_cpu_ms_per_frame']:.2f} | load "
+                      f"{row['load_average']:.2f}", flush=True)
             views = Renderer(mesh, CameraSpec(size, size, args.fov, CAMERA_HEIGHT), floor_z=floor_z).render(poses[:64])
             pngb = png_bytes_per_frame(views)
             print(f"  {size}x{size}: container {rows[-1]['container_bytes_per_frame']:.0f} bytes/frame "
