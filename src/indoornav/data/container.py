@@ -6,7 +6,9 @@ mode="r"))``, and by :class:`ShardContainer` here without zarr):
 * ``zarr.json``: the group, its ``attributes["indoornav"]`` the shard's provenance;
 * ``<modality>/zarr.json`` + ``<modality>/c/<k>/0/0[/0]``: one array per modality with the frame
   as its first axis, chunked by ``chunk_frames`` whole frames, each chunk Blosc-compressed
-  (zstd level 1, byte shuffle by default; measured in bench/render.py against lz4 and PNG).
+  (zstd level 1 without shuffle by default: on rendered trajectory frames 2,180 bytes and 50 CPU
+  us per 64x64 rgb+depth+semantic frame, against 2,310 / 54 us with byte shuffle and 4,500 / 26
+  us for lz4; PNG level 1 takes about 2,500 bytes per frame in three files).
 
 Stored dtypes: ``rgb`` (N, H, W, 3) uint8; ``depth`` (N, H, W) uint16 millimetres, 0 = no hit;
 ``semantic`` (N, H, W) uint8 class id, 255 = no hit; ``instance`` (N, H, W) int32, -1 = no
@@ -42,7 +44,7 @@ import numpy as np
 
 CONTAINER_NAME = "frames.zarr.zip"
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-DEFAULT_CODEC = {"cname": "zstd", "clevel": 1, "shuffle": "shuffle"}
+DEFAULT_CODEC = {"cname": "zstd", "clevel": 1, "shuffle": "noshuffle"}
 CHUNK_TARGET_BYTES = 1 << 20  # raw bytes of all modalities per chunk of frames
 _SHUFFLE = {"noshuffle": 0, "shuffle": 1, "bitshuffle": 2}
 
