@@ -526,6 +526,7 @@ def ingest_area(
             write_statistics=False,
             column_encoding={"x": "BYTE_STREAM_SPLIT", "y": "BYTE_STREAM_SPLIT", "z": "BYTE_STREAM_SPLIT"},
         ) as w:
+            fut = None  # the next room's read, submitted while this one is written
             for k, r in enumerate(rooms):
                 t, inst_next, anns = first if k == 0 else fut.result()
                 if k + 1 < len(rooms):
