@@ -501,6 +501,16 @@ def test_browser_click_start_goal_frames_and_wall(server, tmp_path):
     (sx, sy), (gx, gy) = two_rooms_far_apart(cmap)
     wx, wy = wall_point(cmap)
 
+    # the server loads the area's mesh and renderer at start: wait for it, so that the timings
+    # below are those of a click on a page that is up (not of the start-up)
+    import urllib.request
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        with urllib.request.urlopen(f"{server['url']}/api/area/{area}", timeout=30) as resp:
+            if json.loads(resp.read())["views_ready"]:
+                break
+        time.sleep(0.25)
     opts = webdriver.ChromeOptions()
     opts.binary_location = found[0]
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1500,1650",

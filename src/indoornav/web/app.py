@@ -148,6 +148,7 @@ class AreaCache:
         self._build_lock = threading.Lock()
         self._render_lock = threading.Lock()
         self._views: collections.OrderedDict = collections.OrderedDict()
+        self.views_ready = False  # renderer built and one view rendered
         self.rooms = self._rooms()
         if self.mesh_ply.is_file() and self.mesh_labels.is_file():
             # load the mesh and build the Embree scene while the user picks the points
@@ -161,6 +162,7 @@ class AreaCache:
                 x, y = self.plan.pixel_to_world(rr[0], cc[0])
                 with self._render_lock:
                     r.render(np.array([[float(x), float(y), 0.0]]), self.settings.dataset.modalities)
+            self.views_ready = True
         except Exception:  # reported on the first frame request
             log.exception("%s: building the renderer failed", self.area)
 
@@ -197,6 +199,7 @@ class AreaCache:
                         "camera_height": self.settings.camera_height},
             "seed": self.settings.seed,
             "mesh_offset": list(self.mesh_offset()),
+            "views_ready": self.views_ready,
         }
 
     def preview_png(self, scale: int) -> bytes:

@@ -4,7 +4,7 @@
 // to the page's "indoornav:meta", "indoornav:path" and "indoornav:pose" events.
 
 (function () {
-  const view = { gl: null, meta: null, mesh: null, path: null, pose: null, az: -0.9, el: 0.9, dist: 30,
+  const view = { gl: null, meta: null, mesh: null, path: null, pose: null, az: -Math.PI / 2 + 0.3, el: 0.95, dist: 30,
     ready: false, error: null };
   window.indoornav3d = view;
   const canvas = document.getElementById("view3d");
@@ -186,7 +186,7 @@
       view.lineMvp = gl.getUniformLocation(view.lineProg, "mvp");
       view.lineColor = gl.getUniformLocation(view.lineProg, "color");
       const ext = view.meta.extent;
-      view.dist = 0.75 * Math.hypot(ext[1] - ext[0], ext[3] - ext[2]);
+      view.dist = 1.0 * Math.hypot(ext[1] - ext[0], ext[3] - ext[2]);
       note.textContent = `${(ni / 3).toLocaleString()} of ${total.toLocaleString()} faces (no ceilings); ` +
         "drag to orbit, wheel to zoom";
       canvas.hidden = false;
