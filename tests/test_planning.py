@@ -374,6 +374,7 @@ def test_valid_segments_keep_clearance_at_every_resolution(res):
         n_valid += 1
         d = densify(np.array([[xs[i, 0], ys[i, 0]], [x1[i], y1[i]]]), res / 40)
         worst = min(worst, float(cm.clearance_exact(d[:, 0], d[:, 1]).min()))
+        assert cm.path_valid(d)  # a densified copy of a valid segment is valid too
     assert n_valid > 50
     assert worst >= cm.required_clearance - 1e-9
     # and a planned path, post-processing included
@@ -383,6 +384,7 @@ def test_valid_segments_keep_clearance_at_every_resolution(res):
     assert res_.status == "ok", res_.message
     d = densify(res_.path, res / 40)
     assert cm.clearance_exact(d[:, 0], d[:, 1]).min() >= cm.required_clearance - 1e-9
+    assert cm.path_valid(res_.path) and cm.path_valid(d)
 
 
 def test_shortest_route_box_search_is_exact():

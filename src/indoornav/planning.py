@@ -324,12 +324,15 @@ class ClearanceMap:
         return bool(np.all(self.is_valid(x0 + t * dx, y0 + t * dy)))
 
     def path_valid(self, points) -> bool:
-        """True when every segment of the polyline ``points`` (N, 2) is valid."""
+        """True when every segment of the polyline ``points`` (N, 2) is valid.
+
+        Runs of collinear points (``densify`` output) are checked as the one segment they lie
+        on, so a path and its densified copy get the same answer."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if len(p) == 1:
             return bool(self.is_valid(p[0, 0], p[0, 1]))
-        keep = np.concatenate([[True], np.hypot(*np.diff(p, axis=0).T) > 0])
-        return bool(np.all(_segments_valid(self, p[keep]))) if keep.sum() > 1 else bool(self.is_valid(*p[0]))
+        q = _merge_collinear(p)
+        return bool(np.all(_segments_valid(self, q))) if len(q) > 1 else bool(self.is_valid(*p[0]))
 
     def components(self) -> np.ndarray:
         """(H, W) int32 labels of the 4-connected components of the valid cells (0 = invalid).
@@ -968,13 +971,12 @@ class PathPlanner:
         si = ob.SpaceInformation(space)
         flat = np.ascontiguousarray(mask, np.uint8).tobytes()
         hh, ww = mask.shape
-        inv = 1.0 / res
         floor = math.floor
         top = H - 1 - r0
 
-        def is_valid(s) -> bool:
-            c = floor((s[0] - ox) * inv) - c0
-            r = top - floor((s[1] - oy) * inv)
+        def is_valid(s) -> bool:  # the cell of FloorPlan.world_to_pixel (the same arithmetic)
+            c = floor((s[0] - ox) / res) - c0
+            r = top - floor((s[1] - oy) / res)
             return 0 <= r < hh and 0 <= c < ww and flat[r * ww + c] == 1
 
         si.setStateValidityChecker(is_valid)
@@ -1116,6 +1118,28 @@ class PathPlanner:
         if not cm.path_valid(keep):
             return dense_short
         return densify(keep, prm.band_spacing_m)  # keeps every vertex: the same polyline
+
+
+def _merge_collinear(p: np.ndarray) -> np.ndarray:
+    """The polyline without repeated points and without the inner points of collinear runs
+    (points within 1e-9 m of the line of their neighbours, going on in the same direction)."""
+    p = np.asarray(p, np.float64).reshape(-1, 2)
+    if len(p) < 2:
+        return p
+    keep = np.concatenate([[True], np.hypot(*np.diff(p, axis=0).T) > 0])
+    p = p[keep]
+    if len(p) < 3:
+        return p
+    out = [0]
+    for i in range(1, len(p) - 1):
+        a, b, c = p[out[-1]], p[i], p[i + 1]
+        ab, ac = b - a, c - a
+        lac = math.hypot(ac[0], ac[1])
+        # b on the segment a -> c (within 1e-9 m of it, between a and c)
+        if not (abs(ab[0] * ac[1] - ab[1] * ac[0]) <= 1e-9 * lac and 0.0 < ab[0] * ac[0] + ab[1] * ac[1] < lac * lac):
+            out.append(i)
+    out.append(len(p) - 1)
+    return p[out]
 
 
 def _cell_clearance_pts(cmap: ClearanceMap, x, y) -> np.ndarray:
