@@ -340,6 +340,9 @@ def test_bad_requests_get_4xx_and_touch_nothing(in_run):
                 f"/api/area/{AREA}/single/..%2F..%2Ffloorplans%2F{AREA}%2Ffloorplan.yaml",
                 f"/api/area/{AREA}/single/web_0123456789abcdef.json", f"/api/area/{AREA}/frame/web_x/0/rgb.png"):
         assert c.get(url).status_code == 404, url
+    page = c.get("/area/Nope")
+    assert page.mimetype == "text/html" and b"unknown area" in page.data and b'href="/"' in page.data
+    assert c.get(f"/area/{AREA}%3Cscript%3E").data.count(b"<script") == 0  # echoed names are escaped
     assert c.get(f"/api/area/{AREA}/floorplan.png?scale=100000").status_code == 400
     assert c.get(f"/api/area/{AREA}/floorplan.png?scale=abc").status_code == 400
     post = lambda body, **kw: c.post(f"/api/area/{AREA}/plan", **({"json": body} if body is not None else kw))

@@ -464,12 +464,24 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
             raise BadRequest("expected a JSON object body (Content-Type: application/json)")
         return doc
 
+    def _page(message: str, status: int):
+        """Errors of pages (not of /api/): a line of HTML for a person, with the way back."""
+        import html
+
+        body = (f"<!doctype html><meta charset=utf-8><title>indoornav: {status}</title>"
+                f"<p>{html.escape(message)}</p><p><a href=\"/\">the areas of this run</a></p>")
+        return Response(body, status, mimetype="text/html")
+
     @app.errorhandler(BadRequest)
     def _bad(e: BadRequest):
+        if not request.path.startswith("/api/"):
+            return _page(str(e), e.status)
         return jsonify({"error": str(e), **_finite_or_none(e.extra)}), e.status
 
     @app.errorhandler(404)
     def _nf(e):
+        if not request.path.startswith(("/api/", "/static/")):
+            return _page("not found", 404)
         return jsonify({"error": "not found"}), 404
 
     @app.errorhandler(405)
