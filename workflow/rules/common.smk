@@ -53,7 +53,7 @@ def area_regex(areas):
 
 
 POINT_AREAS = area_regex(areas_of("synthetic", "s3dis"))
-IMPORTED_AREAS = area_regex(areas_of("stanford2d3ds", "rosmap", "unlabelled"))
+IMPORTED_AREAS = area_regex(areas_of("stanford2d3ds", "rosmap", "unlabelled", "rgbd"))
 MAP_AREAS = area_regex(areas_of("rosmap"))
 NOT_MAP_AREAS = area_regex([a for a in AREAS if area_source(a)[0] != "rosmap"])
 
@@ -61,7 +61,17 @@ NOT_MAP_AREAS = area_regex([a for a in AREAS if area_source(a)[0] != "rosmap"])
 def import_options(area):
     over = config["scenes"].get("per_area", {}).get(area, {})
     return {
-        k: over[k] for k in ("density", "wall_height", "reconstruct", "up") if k in over
+        k: over[k]
+        for k in (
+            "density",
+            "wall_height",
+            "reconstruct",
+            "up",
+            "layout",
+            "voxel",
+            "depth_trunc",
+        )
+        if k in over
     }
 
 

@@ -95,6 +95,7 @@ rule import_scene:
         runtime=30,
     params:
         source=lambda wc: area_source(wc.area)[0],
+        root=lambda wc: area_source(wc.area)[1],
         options=lambda wc: import_options(wc.area),
         seed=config["seed"],
     script:

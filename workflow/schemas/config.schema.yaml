@@ -23,7 +23,7 @@ properties:
     properties:
       source:
         type: string
-        enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled]
+        enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled, rgbd]
         default: synthetic
         description: Scene source of every area not listed in per_area.
       root:
@@ -57,13 +57,16 @@ properties:
           type: object
           additionalProperties: false
           properties:
-            source: {type: string, enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled]}
-            root: {type: string, description: "s3dis: the folder holding the area; stanford2d3ds: the semantic.obj; rosmap: the map yaml; unlabelled: the scan file"}
+            source: {type: string, enum: [synthetic, s3dis, stanford2d3ds, rosmap, unlabelled, rgbd]}
+            root: {type: string, description: "s3dis: the folder holding the area; stanford2d3ds: the semantic.obj; rosmap: the map yaml; unlabelled: the scan file; rgbd: the sequence folder"}
             mesh_root: {type: [string, "null"]}
             density: {type: number, exclusiveMinimum: 0, description: "stanford2d3ds / rosmap / unlabelled meshes: points per m^2 sampled on the mesh (the memory needed is estimated first)"}
             wall_height: {type: number, exclusiveMinimum: 0, description: "rosmap: height of the extruded walls and ceiling (m)"}
             reconstruct: {type: [string, "null"], enum: [poisson, ball_pivoting, null], description: "unlabelled point clouds: surface reconstruction for renders"}
-            up: {type: string, description: "unlabelled: up axis, auto or one of x, y, z, -x, -y, -z"}
+            up: {type: string, description: "unlabelled / rgbd: up axis, auto or one of x, y, z, -x, -y, -z"}
+            layout: {type: string, enum: [auto, scannet, 7scenes, tum], description: "rgbd: the sequence layout (auto picks by the files present)"}
+            voxel: {type: number, exclusiveMinimum: 0, description: "rgbd: TSDF voxel size (m), default 0.03"}
+            depth_trunc: {type: number, exclusiveMinimum: 0, description: "rgbd: depth beyond this (m) is ignored, default 6"}
       synthetic:
         type: object
         additionalProperties: false

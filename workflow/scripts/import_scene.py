@@ -8,7 +8,7 @@ area = snakemake.wildcards.area
 scene_dir = Path(snakemake.input[0]).parent if snakemake.rule != "import_scene" else Path(snakemake.output.points).parent
 if snakemake.rule == "import_scene":
     info = sources.import_scene(
-        snakemake.params.source, snakemake.input[0], scene_dir, area, snakemake.params.seed, snakemake.params.options
+        snakemake.params.source, snakemake.params.root, scene_dir, area, snakemake.params.seed, snakemake.params.options
     )
     log.info("%s: %s", area, info)
 elif snakemake.rule == "import_mesh":

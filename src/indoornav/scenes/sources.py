@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-SOURCES = ("synthetic", "s3dis", "stanford2d3ds", "rosmap", "unlabelled")
+SOURCES = ("synthetic", "s3dis", "stanford2d3ds", "rosmap", "unlabelled", "rgbd")
 
 
 class SourceError(ValueError):
@@ -39,6 +39,10 @@ def check_root(source: str, root: str | os.PathLike, area: str) -> Path:
     elif source == "rosmap":
         if not p.is_file() or p.suffix.lower() not in (".yaml", ".yml"):
             raise SourceError(f"{where}: {p} missing; expected a map_server yaml (image, resolution, origin, ...)")
+    elif source == "rgbd":
+        if not p.is_dir():
+            raise SourceError(f"{where}: {p} is not a folder; expected an RGB-D sequence (ScanNet exported frames, "
+                              "7-Scenes or TUM RGB-D layout)")
     elif source == "unlabelled":
         if not p.is_file() or p.suffix.lower() not in (".ply", ".pcd", ".obj", ".xyz", ".xyzrgb", ".txt", ".pts", ".csv"):
             raise SourceError(f"{where}: {p} missing; expected a point cloud or mesh (.ply, .pcd, .obj, .xyz, .xyzrgb)")
@@ -55,6 +59,10 @@ def source_files(source: str, root: str | os.PathLike) -> list[str]:
         from .rosmap import map_files
 
         return map_files(root)
+    if source == "rgbd":
+        from .rgbd import sequence_files
+
+        return sequence_files(root)
     return [str(root)]
 
 
@@ -84,6 +92,11 @@ def _import_scene(source: str, path: Path, scene_dir, area: str, seed: int, opts
 
             info = convert_ros_map(path, tmp, floorplan_dir=tmp / "floorplan", wall_height=float(opts.get("wall_height", 2.5)),
                                    points_density=float(opts.get("density", 400.0)), seed=seed)
+        elif source == "rgbd":
+            from .rgbd import rgbd_to_scene
+
+            kw = {k: opts[k] for k in ("up", "layout", "voxel", "depth_trunc") if k in opts}
+            info = rgbd_to_scene(path, tmp, seed=seed, **kw)
         else:
             from .unlabelled import unlabelled_to_scene
 

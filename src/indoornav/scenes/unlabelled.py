@@ -450,6 +450,7 @@ def load_unlabelled(
     floor_at_zero: bool = True,
     mesh_density_per_m2: float = 2500.0,
     seed: int = 0,
+    scan: "Scan | None" = None,
 ):
     """An unlabelled scan as a point table in a z-up frame with floor/ceiling/clutter labels.
 
@@ -463,7 +464,7 @@ def load_unlabelled(
 
     from .frame import origin_of
 
-    scan = read_scan(path)
+    scan = read_scan(path) if scan is None else _check_finite(scan, Path(path))
     # Georeferenced scans (UTM-like 5e5 / 5e6 m): re-centred in float64 before anything is float32.
     origin = np.asarray(origin_of(scan.xyz), np.float64)
     if origin.any():
