@@ -13,10 +13,12 @@ trajectory stage draws them (``sample_pairs``, min / max geodesic 2 / 30 m).
 Each pair goes through the stage's whole per-pair path (``plan_and_roll``: up to 3 attempts,
 post-processing, the expert rollout) with the default trajectory parameters; the pairs'
 sampling (its geodesic fields and the map's graph) is counted too. Printed per family and
-variant: ok % (of the pairs, all reachable), median and worst planned length / geodesic of
+variant: planned % and ok % (of the pairs, all reachable), median and worst planned length / geodesic of
 the ok paths, the minimum exact continuous clearance along every ok path (sampled every
 res / 4; required: radius + margin), paths per second per core (pairs / CPU seconds of
-sampling + planning + rollout; one thread) and the other statuses.
+sampling + planning + rollout; one thread) and the other statuses. "planned %": pairs with a
+path within replan_ratio x the geodesic (ok, or rollout_failed: the expert's controller could
+not follow it); "ok %": demonstrations (the path and its rollout).
 """
 
 from __future__ import annotations
@@ -83,7 +85,8 @@ def main(argv=None) -> int:
     space = ActionSpace(0.25, 10.0)
     rows = []
     for fam in args.families:
-        acc = {v: {"cpu": 0.0, "n": 0, "ok": 0, "ratio": [], "clr": [], "status": {}, "worst": None} for v in VARIANTS}
+        acc = {v: {"cpu": 0.0, "n": 0, "ok": 0, "planned": 0, "ratio": [], "clr": [], "status": {}, "worst": None}
+               for v in VARIANTS}
         for name, plan in family_maps(fam, args.maps, args.resolution, Path(args.results)):
             c0 = time.process_time()
             cm = ClearanceMap.from_floorplan(plan, args.radius, args.margin)
@@ -105,6 +108,7 @@ def main(argv=None) -> int:
                     if args.worst and rec.status != "ok":
                         print(f"  {v}: {name} ({e.start[0]:.2f}, {e.start[1]:.2f}) -> ({e.goal[0]:.2f}, "
                               f"{e.goal[1]:.2f}): {rec.status}: {rec.message}")
+                    a["planned"] += rec.status in ("ok", "rollout_failed")  # a path within replan_ratio
                     if len(rec.path):
                         ratio = path_length(rec.path) / e.geodesic_m
                         if rec.status == "ok":
@@ -118,7 +122,8 @@ def main(argv=None) -> int:
         for v, a in acc.items():
             r = np.array(a["ratio"]) if a["ratio"] else np.array([np.nan])
             other = ", ".join(f"{s} {c}" for s, c in sorted(a["status"].items()) if s != "ok")
-            rows.append((fam, v, 100.0 * a["ok"] / max(1, a["n"]), a["n"], float(np.median(r)), float(r.max()),
+            rows.append((fam, v, 100.0 * a["planned"] / max(1, a["n"]), 100.0 * a["ok"] / max(1, a["n"]), a["n"],
+                         float(np.median(r)), float(r.max()),
                          min(a["clr"]) if a["clr"] else float("nan"), a["n"] / max(a["cpu"], 1e-9), other or "-"))
             if args.worst and a["worst"]:
                 w = a["worst"]
@@ -127,12 +132,13 @@ def main(argv=None) -> int:
     print()
     print(f"required clearance {args.radius + args.margin:.3f} m; resolution {args.resolution} m (generated maps); "
           f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    hdr = (f"| {'family':16s} | {'planner':17s} | {'ok %':>6s} | {'pairs':>5s} | {'med len/geo':>11s} | "
+    hdr = (f"| {'family':16s} | {'planner':17s} | {'planned %':>9s} | {'ok %':>6s} | {'pairs':>5s} | {'med len/geo':>11s} | "
            f"{'worst len/geo':>13s} | {'min clr m':>9s} | {'paths/s/core':>12s} | other statuses |")
     print(hdr)
     print("|" + "|".join("-" * (len(c)) for c in hdr.split("|")[1:-1]) + "|")
-    for fam, v, ok, n, med, worst, clr, pps, other in rows:
-        print(f"| {fam:16s} | {v:17s} | {ok:6.1f} | {n:5d} | {med:11.3f} | {worst:13.3f} | {clr:9.3f} | {pps:12.2f} | {other} |")
+    for fam, v, planned, ok, n, med, worst, clr, pps, other in rows:
+        print(f"| {fam:16s} | {v:17s} | {planned:9.1f} | {ok:6.1f} | {n:5d} | {med:11.3f} | {worst:13.3f} | {clr:9.3f} "
+              f"| {pps:12.2f} | {other} |")
     return 0
 
 
