@@ -58,7 +58,7 @@ DOWNLOADS = {"parquet": ".parquet", "paths.parquet": ".paths.parquet", "dense.pa
              "json": ".json", "png": ".png"}
 ACTION_NAMES = {0: "STOP", 1: "MOVE_FORWARD", 2: "TURN_LEFT", 3: "TURN_RIGHT"}
 MAX_SPEC_CHARS = 100
-MAX_3D_FACES = 1_500_000  # the 3D view shows at most this many faces (every k-th beyond)
+MAX_3D_FACES = 600_000  # the 3D view shows at most this many faces (every k-th beyond; ~30 MB)
 MESH_MAGIC = b"INM1"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -608,15 +608,18 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
         try:
             key = "web_" + hashlib.sha256(json.dumps([start, goal, yaw, s.seed]).encode()).hexdigest()[:16]
             out = single_dir(name) / key
-            out.parent.mkdir(parents=True, exist_ok=True)
             cfg = s.config
             t0 = time.perf_counter()
             try:
+                out.parent.mkdir(parents=True, exist_ok=True)
                 info = planner.plan(dict(plan_dir=str(c.plan_dir), start=start, goal=goal, out_prefix=str(out),
                                          pixels=False, seed=s.seed, area=name, trajectories=cfg.get("trajectories"),
                                          robot=cfg.get("robot"), actions=cfg.get("actions"), start_yaw=yaw))
             except PlanningError as e:
                 raise BadRequest(str(e), 422, spec=[start, goal]) from None
+            except OSError as e:  # the server's problem, said plainly
+                raise BadRequest(f"cannot write the path under {out.parent}: {e.strerror or e}; the server needs "
+                                 "a writable results/single/ folder", 500) from None
             wall = time.perf_counter() - t0
             # the CLI's JSON, as `indoornav plan` prints it
             write_text_atomic(f"{out}.json", cli_json(info))
