@@ -50,12 +50,15 @@ trajectories:
   planner: RRTConnect
 
 # Policies: a CNN over depth + point goal + previous action (see config/README.md).
+# Policies (config/README.md): map_gru builds an egocentric map from depth and pose online and
+# plans on it (CMP / Active Neural SLAM style), a CNN + GRU picks the actions; cnn_gru is a
+# recurrent depth policy. STOP is the goal sensor's (evaluation also reports each network's own).
 models:
+  map_gru:
+    type: map_gru
   cnn_gru:
-    modalities: [depth]
-    encoder_channels: [32, 64, 64]
-    hidden: 128
-default_models: [cnn_gru]
+    type: cnn_gru
+default_models: [map_gru]
 
 learning:
   train_areas: [Area_1, Area_2]

@@ -55,11 +55,13 @@ EVAL_DEFAULTS: dict[str, Any] = {
     "min_geodesic_m": None,  # None: trajectories.min_geodesic_m (episodes drawn like the expert's pairs)
     "max_geodesic_m": None,  # None: trajectories.max_geodesic_m
     "straight_ratio": None,  # None: trajectories.straight_ratio
-    "baselines": ["expert", "random", "forward_only", "goal_follower"],
+    "baselines": ["expert", "mapping_agent", "goal_follower", "forward_only", "random"],
     "nthreads": 0,
     "figure_scale": 2,
     "collision_aware": True,  # networks mask FORWARD at headings where it was just blocked (NetworkPolicy)
     "compare_plain": False,  # also evaluate every network without that decoding ("<name>_plain")
+    "compare_learned_stop": True,  # also evaluate recurrent networks with their own STOP ("<name>_learned_stop")
+    "train_floors": None,  # training areas evaluated beside the test areas (None: the first of learning.train_areas)
 }
 
 
@@ -77,7 +79,7 @@ def evaluation_config(cfg: dict | None, where: str = "evaluation", trajectories:
         out[key] = int(out[key])
     if not 0 <= out["min_geodesic_m"] < out["max_geodesic_m"]:
         raise EvaluationError(f"{where}.min_geodesic_m/max_geodesic_m: need 0 <= min < max (metres)")
-    bad = [b for b in out["baselines"] if b not in BASELINES]
+    bad = [b for b in out["baselines"] if b not in BASELINES and b != "mapping_agent"]
     if bad:
         raise EvaluationError(f"{where}.baselines: unknown {bad}; known: {sorted(BASELINES)}")
     return out
@@ -296,15 +298,6 @@ def _planning():
         return None
 
 
-def _expert_cls():
-    try:
-        from .trajectories import ExpertPolicy
-
-        return ExpertPolicy
-    except (ImportError, AttributeError):
-        return None
-
-
 @dataclass
 class World:
     """Map services for one area: validity and motion checks on the inflated floor plan,
@@ -323,6 +316,7 @@ class World:
     margin: float = 0.05
     use_planning: bool = True
     expert_options: dict = field(default_factory=dict)
+    trajectories: dict = field(default_factory=dict)  # the trajectory stage's planner keys
     backend: str = field(init=False, default="grid")
 
     def __post_init__(self):
@@ -390,47 +384,44 @@ class World:
             for i, (sx, sy, syaw, gx, gy) in enumerate(pairs)
         ]
 
-    def expert(self, goal) -> Any:
-        """An object with ``act(x, y, yaw) -> action`` leading to ``goal``."""
-        cls = _expert_cls() if self.use_planning else None
-        if cls is not None:
-            return make_trajectories_expert(cls, self, goal)
-        # The fallback stops a little inside the success radius, so its STOP always counts.
-        return GreedyExpert(self, goal, self.space, stop_distance=0.75 * self.success_distance)
+    def planner(self):
+        """The trajectory stage's OMPL planner on this map (built once)."""
+        if getattr(self, "_planner", None) is None:
+            from ompl import util as ou
 
+            from .planning import PathPlanner, PlannerParams
 
-def make_trajectories_expert(cls, world: "World", goal):
-    """:class:`indoornav.trajectories.ExpertPolicy` for ``goal``, guarded against turn oscillation."""
-    inner = cls(world.cmap, goal, world.space, success_distance=world.success_distance, **world.expert_options)
-    return UnstuckExpert(inner, GreedyExpert(world, goal, world.space, stop_distance=0.75 * world.success_distance))
+            ou.setLogLevel(ou.LOG_ERROR)
 
+            self._planner = PathPlanner(self.cmap, PlannerParams.from_config(self.trajectories))
+        return self._planner
 
-class UnstuckExpert:
-    """Wraps an expert; when it undoes its own last turn without moving (TURN_LEFT, TURN_RIGHT,
-    ... in place: aligned with its carrot but FORWARD blocked), the fallback expert decides the
-    step instead (it picks a heading whose forward step is valid and gets closest to the goal)."""
+    def expert(self, goal, start=None) -> Any:
+        """The one expert (:class:`indoornav.nav.expert.PathExpert`) for ``goal``: it plans with
+        the trajectory stage's planner from ``start`` (or from the first pose it is asked
+        about), follows the plan, and replans from any state off it.
 
-    def __init__(self, inner, fallback):
-        self.inner = inner
-        self.fallback = fallback
-        self._last: tuple[float, float, int] | None = None
-        self.overrides = 0
+        Without the planning module (``use_planning=False``) a greedy geodesic expert."""
+        if self._pl is None:
+            # The fallback stops a little inside the success radius, so its STOP always counts.
+            return GreedyExpert(self, goal, self.space, stop_distance=0.75 * self.success_distance)
+        from .nav.expert import PathExpert, plan_path
 
-    def act(self, x, y, yaw) -> int:
-        a = int(self.inner.act(x, y, yaw))
-        last = self._last
-        if (
-            last is not None
-            and a in (TURN_LEFT, TURN_RIGHT)
-            and last[2] in (TURN_LEFT, TURN_RIGHT)
-            and a != last[2]
-            and abs(last[0] - x) < 1e-9
-            and abs(last[1] - y) < 1e-9
-        ):
-            a = int(self.fallback.act(x, y, yaw))
-            self.overrides += 1
-        self._last = (float(x), float(y), a)
-        return a
+        gx, gy = float(goal[0]), float(goal[1])
+        traj = self.trajectories or {}
+        ratio = float(traj.get("replan_ratio", 1.3))
+        attempts = int(traj.get("max_attempts", 3))
+
+        def replan(x, y):
+            return plan_path(self.planner(), (x, y), (gx, gy), self.geodesic(x, y, gx, gy), ratio, attempts)
+
+        lookahead = float(self.expert_options.get("lookahead", traj.get("lookahead_m", 0.6)))
+        ex = PathExpert(self.cmap, (gx, gy), self.space, self.success_distance, lookahead, replan=replan)
+        if start is not None:
+            path = replan(float(start[0]), float(start[1]))
+            if path is not None:
+                ex.set_path(path)
+        return ex
 
 
 @dataclass
@@ -469,7 +460,7 @@ class ExpertPolicyAdapter(Policy):
 
     def reset(self, world, episodes, seed):
         super().reset(world, episodes, seed)
-        self.experts = [world.expert((e.goal_x, e.goal_y)) for e in self.episodes]
+        self.experts = [world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in self.episodes]
 
     def act(self, idx, poses, prev_action, obs):
         return np.array([self.experts[i].act(float(p[0]), float(p[1]), float(p[2])) for i, p in zip(idx, poses)], np.int64)
@@ -650,7 +641,7 @@ def simulate(
     n = len(episodes)
     space = world.space
     policy.reset(world, episodes, seed)
-    experts = [world.expert((e.goal_x, e.goal_y)) for e in episodes] if label_expert else None
+    experts = [world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in episodes] if label_expert else None
     mix_rng = np.random.default_rng(derive_seed(seed, "dagger_mix"))
     poses = np.array([[e.start_x, e.start_y, e.start_yaw] for e in episodes], np.float64).reshape(n, 3)
     prev = np.full(n, -1, np.int64)
@@ -665,8 +656,11 @@ def simulate(
     need_obs = (policy.needs_obs or bool(record_modalities)) and bool(mods)
     if need_obs and renderer is None:
         raise EvaluationError(f"policy {policy.name!r} needs observations ({mods}) but no renderer was given")
-    samples: dict[str, list] = {k: [] for k in ("episode", "step", "x", "y", "yaw", "goal_x", "goal_y", "prev_action", "action")}
+    samples: dict[str, list] = {k: [] for k in ("episode", "step", "x", "y", "yaw", "goal_x", "goal_y", "prev_action", "action",
+                                                "ties")}
     obs_store: dict[str, list] = {m: [] for m in record_modalities}
+    inputs_store: dict[str, list] = {}
+    recording = bool(getattr(policy, "record", False))
     for t in range(max_steps):
         idx = np.flatnonzero(~done)
         if not len(idx):
@@ -674,8 +668,10 @@ def simulate(
         obs = observe(renderer, poses[idx], mods) if need_obs else None
         a = np.asarray(policy.act(idx, poses[idx], prev[idx], obs), np.int64)
         if label_expert:
-            ea = np.array([experts[i].act(*map(float, poses[i])) for i in idx], np.int64)
+            labels = [_label(experts[i], poses[i]) for i in idx]
+            ea = np.array([lab[0] for lab in labels], np.int64)
             for k, i in enumerate(idx):
+                samples["ties"].append(labels[k][1])
                 samples["episode"].append(int(i))
                 samples["step"].append(t)
                 samples["x"].append(poses[i, 0])
@@ -687,6 +683,9 @@ def simulate(
                 samples["action"].append(int(ea[k]))
             for m in record_modalities:
                 obs_store[m].append(obs[m])
+            if recording and policy.last_inputs:
+                for m, v in policy.last_inputs.items():
+                    inputs_store.setdefault(m, []).append(v)
             if beta > 0:
                 use = mix_rng.random(len(idx)) < beta
                 a = np.where(use, ea, a)
@@ -743,7 +742,21 @@ def simulate(
         out_samples = {k: np.asarray(v) for k, v in samples.items()}
         for m in record_modalities:
             out_samples[m] = np.concatenate(obs_store[m]) if obs_store[m] else None
+        for m, v in inputs_store.items():
+            out_samples[m] = np.concatenate(v)
     return Rollout(records, [np.array(p) for p in paths], [np.array(a, np.int64) for a in acts], out_samples)
+
+
+def _label(expert, pose) -> tuple[int, np.ndarray]:
+    """(action, tie mask) of an expert at a pose (the mask holds only the action when the
+    expert has no notion of ties)."""
+    x, y, yaw = (float(v) for v in pose)
+    if hasattr(expert, "label"):
+        return expert.label(x, y, yaw)
+    a = int(expert.act(x, y, yaw))
+    m = np.zeros(N_ACTIONS, bool)
+    m[a] = True
+    return a, m
 
 
 def episode_flags(world: World, path: np.ndarray, ep: Episode, door_radius: float = 0.5) -> dict:
@@ -806,7 +819,27 @@ def summarize(df) -> dict:
                     name = label if val else f"not_{label}"
                     seg[name] = {"episodes": int(len(sub)), "success": float(sub["success"].mean()) if len(sub) else None}
         s["by_segment"] = seg
+        s["by_geodesic"] = by_geodesic(g)
         out[str(pol)] = s
+    return out
+
+
+GEODESIC_BINS = ((1.0, 3.0), (3.0, 6.0), (6.0, 12.0), (12.0, 30.0))  # CMP's hardness bins (metres)
+
+
+def by_geodesic(g) -> dict:
+    """Success, SPL and SoftSPL per start-goal geodesic bin (1-3, 3-6, 6-12, 12-30 m); episodes
+    beyond the last bin count in it, those below the first in the first."""
+    d = g["geodesic_start"].to_numpy(np.float64)
+    out = {}
+    for k, (lo, hi) in enumerate(GEODESIC_BINS):
+        sel = (d >= (lo if k else -np.inf)) & (d < (hi if k < len(GEODESIC_BINS) - 1 else np.inf))
+        sub = g[sel]
+        name = f"{lo:g}-{hi:g}"
+        out[name] = {"episodes": int(len(sub)),
+                     "success": float(sub["success"].mean()) if len(sub) else None,
+                     "spl": float(sub["spl"].mean()) if len(sub) else None,
+                     "soft_spl": float(sub["soft_spl"].mean()) if len(sub) else None}
     return out
 
 
@@ -853,9 +886,15 @@ def evaluate_area(
     order = sorted(policies, key=lambda p: p.name != "expert")
     expert_for_flags = ExpertPolicyAdapter()
     ro_expert = None
+    import time
+
     for pol in order:
+        t0 = time.perf_counter()
         ro = simulate(world, episodes, pol, derive_seed(seed, "eval", world.area, pol.name), renderer, max_steps)
         rollouts[pol.name] = ro
+        log.info("%s %s: success %.3f SPL %.3f over %d episodes (%.1f s)", world.area, pol.name,
+                 np.mean([r["success"] for r in ro.records]), np.mean([r["spl"] for r in ro.records]),
+                 len(ro.records), time.perf_counter() - t0)
         if pol.name == "expert":
             ro_expert = ro
     if ro_expert is None:
@@ -876,7 +915,7 @@ def load_world(floorplan_dir, config: dict, area: str = "") -> World:
     space = ActionSpace(float(acts.get("forward_step", 0.25)), float(acts.get("turn_angle_deg", 10.0)))
     opts = {"lookahead": float(traj["lookahead_m"])} if "lookahead_m" in traj else {}
     return World(plan, float(robot.get("radius", 0.18)), space, float(acts.get("success_distance", 0.2)), area=area,
-                 margin=float(traj.get("margin", 0.05)), expert_options=opts)
+                 margin=float(traj.get("margin", 0.05)), expert_options=opts, trajectories=dict(traj))
 
 
 def make_renderer(mesh_ply, mesh_labels, plan: FloorPlan, dataset_cfg: dict, robot_cfg: dict, nthreads: int = 0):
@@ -894,6 +933,33 @@ def make_renderer(mesh_ply, mesh_labels, plan: FloorPlan, dataset_cfg: dict, rob
     return Renderer(mesh, cam, nthreads=nthreads, floor_z=plan.meta.get("floor_z"))
 
 
+def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: dict, device: str = "auto") -> list[Policy]:
+    """The closed-loop policies of trained checkpoints: recurrent ones (:mod:`indoornav.nav`)
+    with STOP by the goal sensor (and ``<name>_learned_stop`` with the network's own STOP when
+    ``evaluation.compare_learned_stop``), frame-level ones of earlier versions as before."""
+    from .learning import LearnedPolicy, load_checkpoint
+    from .nav.mapping import camera_from_dataset
+    from .nav.policies import RecurrentNetPolicy
+
+    robot = config.get("robot") or {}
+    margin = float((config.get("trajectories") or {}).get("margin", 0.05))
+    camera = camera_from_dataset(dataset_cfg, robot)
+    ca = bool(ecfg["collision_aware"])
+    pols: list[Policy] = []
+    for name, path in checkpoints.items():
+        ck = load_checkpoint(path)
+        if "inputs" in (ck.get("model_config") or {}):
+            pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin))
+            if ecfg.get("compare_learned_stop"):
+                pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin))
+        else:
+            lp = LearnedPolicy(ck, device)
+            pols.append(NetworkPolicy(lp, name, avoid_collisions=ca))
+            if ecfg["compare_plain"] and ca:
+                pols.append(NetworkPolicy(lp, f"{name}_plain", avoid_collisions=False))
+    return pols
+
+
 def evaluate_stage(
     checkpoints: dict[str, str | os.PathLike],
     areas: dict[str, dict[str, str]],
@@ -901,23 +967,30 @@ def evaluate_stage(
     config: dict,
     dataset: str,
     renderer_factory: Callable | None = None,
+    train_areas: dict[str, dict[str, str]] | None = None,
 ) -> dict:
     """The ``evaluate`` rule.
 
-    ``checkpoints``: {policy name: checkpoint.pt}; ``areas``: {area: {"floorplan": dir,
-    "mesh": mesh.ply, "labels": mesh_labels.parquet}}. Writes ``{area}.parquet`` (one row per
-    episode per policy), ``{area}.png`` and ``summary.json`` into ``out_dir``.
+    ``checkpoints``: {policy name: checkpoint.pt}; ``areas``: the unseen test areas and
+    ``train_areas`` the training floors evaluated beside them (fitting vs generalising), each
+    {area: {"floorplan": dir, "mesh": mesh.ply, "labels": mesh_labels.parquet}}. Writes
+    ``{area}.parquet`` (one row per episode per policy), ``{area}.png`` and ``summary.json``
+    (per area, per split test / train, per geodesic bin) into ``out_dir``.
     """
     import pandas as pd
 
-    from .learning import LearnedPolicy
+    from .nav.mapping import camera_from_dataset
+    from .nav.policies import MappingAgent
+    from .planning import seed_ompl
 
     ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
     seed = int(config.get("seed", 0))
+    seed_ompl(derive_seed(seed, "evaluate", dataset))
     dcfg = (config.get("datasets") or {}).get(dataset)
     if dcfg is None:
         raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the online renders)")
     robot = config.get("robot") or {}
+    traj = config.get("trajectories") or {}
     lcfg = config.get("learning") or {}
     device = str(lcfg.get("device", "auto"))
     if int(lcfg.get("num_threads") or 0) > 0:
@@ -925,31 +998,42 @@ def evaluate_stage(
 
         torch.set_num_threads(int(lcfg["num_threads"]))
     out_dir = Path(out_dir)
-    learned = {name: LearnedPolicy.from_checkpoint(p, device) for name, p in checkpoints.items()}
-    frames = []
+    nets = network_policies(checkpoints, ecfg, config, dcfg, device)
+    camera = camera_from_dataset(dcfg, robot)
+    frames = {"test": [], "train": []}
     summary: dict[str, Any] = {"dataset": dataset, "seed": seed, "areas": {}, "versions": versions(), "config": ecfg}
-    for area, files in sorted(areas.items()):
+    splits = [("test", a, f) for a, f in sorted(areas.items())] + [("train", a, f) for a, f in sorted((train_areas or {}).items())]
+    for split, area, files in splits:
         world = load_world(files["floorplan"], config, area)
         if renderer_factory is not None:
             renderer = renderer_factory(world.plan, dcfg, robot, files)
         else:
             renderer = make_renderer(files["mesh"], files["labels"], world.plan, dcfg, robot, int(ecfg["nthreads"]))
-        pols: list[Policy] = [BASELINES[b]() for b in ecfg["baselines"]]
-        ca = bool(ecfg["collision_aware"])
-        pols += [NetworkPolicy(lp, name, avoid_collisions=ca) for name, lp in learned.items()]
-        if ecfg["compare_plain"] and ca:
-            pols += [NetworkPolicy(lp, f"{name}_plain", avoid_collisions=False) for name, lp in learned.items()]
+        pols: list[Policy] = []
+        for b in ecfg["baselines"]:
+            if b == "mapping_agent":
+                pols.append(MappingAgent(camera, robot, float(traj.get("margin", 0.05)), float(traj.get("lookahead_m", 0.6))))
+            else:
+                pols.append(BASELINES[b]())
+        pols += nets
         df, rollouts = evaluate_area(
             world, pols, seed, renderer, ecfg["episodes_per_area"], ecfg["max_steps"],
             ecfg["min_geodesic_m"], ecfg["max_geodesic_m"], ecfg["straight_ratio"],
         )
-        write_parquet_atomic(df, out_dir / f"{area}.parquet", metadata={"seed": seed, "area": area, "versions": versions()})
-        main = next(iter(learned), None)
-        ro = rollouts[main] if main else rollouts[pols[0].name]
-        write_png_atomic(out_dir / f"{area}.png", draw_episodes(world, ro, int(ecfg["figure_scale"])))
+        df.insert(1, "split", split)
+        write_parquet_atomic(df, out_dir / f"{area}.parquet", metadata={"seed": seed, "area": area, "split": split,
+                                                                        "versions": versions()})
+        main = nets[-1].name if nets else pols[0].name
+        best = max((p.name for p in nets), key=lambda n: (df[df.policy == n]["success"].mean(), n), default=main)
+        write_png_atomic(out_dir / f"{area}.png", draw_episodes(world, rollouts[best], int(ecfg["figure_scale"])))
         summary["areas"][area] = summarize(df)
-        frames.append(df)
-    summary["all"] = summarize(pd.concat(frames, ignore_index=True))
+        summary.setdefault("splits", {})[area] = split
+        summary.setdefault("figures", {})[area] = best
+        frames[split].append(df)
+    for split, dfs in frames.items():
+        if dfs:
+            summary[split] = summarize(pd.concat(dfs, ignore_index=True))
+    summary["all"] = summary["test"]
     write_json_atomic(out_dir / "summary.json", summary)
     return summary
 

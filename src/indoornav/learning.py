@@ -174,6 +174,8 @@ class FrameArrays:
     area: np.ndarray  # (N,) object
     depth: np.ndarray | None = None  # (N, H, W) uint16 mm
     rgb: np.ndarray | None = None  # (N, H, W, 3) uint8
+    pose: np.ndarray | None = None  # (N, 3) x, y, yaw (sequence models replay maps from it)
+    step: np.ndarray | None = None  # (N,) step index within the path
 
     def __len__(self) -> int:
         return len(self.action)
@@ -189,6 +191,8 @@ class FrameArrays:
             area=self.area[idx],
             depth=None if self.depth is None else self.depth[idx],
             rgb=None if self.rgb is None else self.rgb[idx],
+            pose=None if self.pose is None else self.pose[idx],
+            step=None if self.step is None else self.step[idx],
         )
 
     @staticmethod
@@ -203,7 +207,8 @@ class FrameArrays:
                 return None
             return np.concatenate(vals)
 
-        return FrameArrays(**{k: cat(k) for k in ("goal", "prev_action", "action", "behavior", "path_key", "area", "depth", "rgb")})
+        return FrameArrays(**{k: cat(k) for k in ("goal", "prev_action", "action", "behavior", "path_key", "area", "depth", "rgb",
+                                                   "pose", "step")})
 
     def content_hash(self) -> str:
         h = hashlib.sha256()
@@ -254,6 +259,8 @@ def load_frames(index_paths: Sequence[str | os.PathLike], modalities: Sequence[s
             behavior=df["behavior"].astype(str).map(lambda b: BEHAVIOR_ID.get(b, IGNORE)).to_numpy(np.int64),
             path_key=(df["area"].astype(str) + "/" + df["shard"].astype(str) + "/" + df["path_id"].astype(str)).to_numpy(object),
             area=df["area"].astype(str).to_numpy(object),
+            pose=df[["x", "y", "yaw"]].to_numpy(np.float64),
+            step=df["step"].to_numpy(np.int64),
         )
         frames = df["frame"].to_numpy()
         for m, dtype, ndim in (("depth", np.uint16, 3), ("rgb", np.uint8, 4)):

@@ -11,14 +11,28 @@ METRICS = ("episodes", "success", "spl", "soft_spl", "final_geodesic", "final_eu
 
 
 def summary_table(summary_json, out_csv) -> str:
-    """``summary.json`` of an evaluation as CSV: one row per (area, policy), metrics as columns."""
+    """``summary.json`` of an evaluation as CSV: one row per (block, policy), where a block is
+    the unseen test areas together (``test``), the evaluated training floors (``train``) or one
+    area; metrics as columns, then success and SPL per geodesic bin (CMP's 1-3, 3-6, 6-12, 12-30 m)."""
     s = json.loads(Path(summary_json).read_text())
-    rows = ["area,policy," + ",".join(METRICS)]
-    blocks = [("all", s.get("all", {}))] + sorted((s.get("areas") or {}).items())
-    for area, pols in blocks:
+    blocks = [(k, s[k]) for k in ("test", "train") if k in s] or [("all", s.get("all", {}))]
+    blocks += sorted((s.get("areas") or {}).items())
+    bins = []
+    for _, pols in blocks:
+        for m in pols.values():
+            for b in (m.get("by_geodesic") or {}):
+                if b not in bins:
+                    bins.append(b)
+    head = ["block", "split", "policy", *METRICS] + [f"{k}_{b}m" for b in bins for k in ("success", "spl")]
+    rows = [",".join(head)]
+    splits = s.get("splits") or {}
+    for block, pols in blocks:
+        split = block if block in ("test", "train", "all") else splits.get(block, "")
         for pol, m in sorted(pols.items()):
             vals = [m.get(k) for k in METRICS]
-            rows.append(f"{area},{pol}," + ",".join("" if v is None else f"{v:.4g}" for v in vals))
+            bg = m.get("by_geodesic") or {}
+            vals += [(bg.get(b) or {}).get(k) for b in bins for k in ("success", "spl")]
+            rows.append(f"{block},{split},{pol}," + ",".join("" if v is None else f"{v:.4g}" for v in vals))
     text = "\n".join(rows) + "\n"
     write_text_atomic(out_csv, text)
     return text

@@ -170,6 +170,54 @@ def train_frames(wildcards):
     ]
 
 
+def train_dense(wildcards):
+    """The plans of the demonstrations (the expert relabels every frame along its own plan)."""
+    return [
+        f"results/trajectories/{a}/{s}.dense.parquet"
+        for a in train_areas()
+        for s in SHARDS
+    ]
+
+
+def eval_train_floors():
+    """Training floors evaluated beside the test areas (fitting vs generalising)."""
+    floors = (config.get("evaluation") or {}).get("train_floors")
+    if floors is None:
+        floors = train_areas()[:1]
+    return list(floors)
+
+
+def learn_params(wildcards):
+    """What the train rule reads: the learning keys (DAgger's left out), the robot, actions and
+    the trajectory keys of the expert (margin, lookahead)."""
+    traj = config["trajectories"]
+    return {
+        "learning": {k: v for k, v in learning_cfg().items() if k != "dagger"},
+        "robot": config["robot"],
+        "actions": config["actions"],
+        "trajectories": {k: traj[k] for k in ("margin", "lookahead_m") if k in traj},
+    }
+
+
+def sim_config(wildcards, *sections):
+    """What the simulator-driven rules (dagger, evaluate) read of the config: the seed, the
+    robot, actions, the planner's trajectory keys, the camera of their dataset, the named sections.
+    """
+    drop = ("paths_per_area", "n_shards", "preview_paths", "dense_spacing_m")
+    out = {
+        "seed": config["seed"],
+        "robot": config["robot"],
+        "actions": config["actions"],
+        "trajectories": {
+            k: v for k, v in config["trajectories"].items() if k not in drop
+        },
+        "datasets": {wildcards.dataset: config["datasets"][wildcards.dataset]},
+    }
+    for s in sections:
+        out[s] = config.get(s) or {}
+    return out
+
+
 def area_map_files(areas):
     out = []
     for a in areas:
@@ -204,6 +252,6 @@ def eval_outputs(dataset, model):
     d = f"results/eval/{dataset}/{model}"
     return (
         [f"{d}/summary.json"]
-        + [f"{d}/{a}.parquet" for a in test_areas()]
-        + [f"{d}/{a}.png" for a in test_areas()]
+        + [f"{d}/{a}.parquet" for a in test_areas() + eval_train_floors()]
+        + [f"{d}/{a}.png" for a in test_areas() + eval_train_floors()]
     )

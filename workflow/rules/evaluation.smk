@@ -7,14 +7,18 @@ rule evaluate:
     """Every policy on the same episodes of each test area; PointNav metrics, summary, figure."""
     input:
         unpack(eval_checkpoints),
-        maps=area_map_files(test_areas()),
+        maps=area_map_files(test_areas() + eval_train_floors()),
     output:
         summary="results/eval/{dataset}/{model}/summary.json",
         tables=expand(
-            "results/eval/{{dataset}}/{{model}}/{area}.parquet", area=test_areas()
+            "results/eval/{{dataset}}/{{model}}/{area}.parquet",
+            area=test_areas() + eval_train_floors(),
         ),
         figures=report(
-            expand("results/eval/{{dataset}}/{{model}}/{area}.png", area=test_areas()),
+            expand(
+                "results/eval/{{dataset}}/{{model}}/{area}.png",
+                area=test_areas() + eval_train_floors(),
+            ),
             caption="../report/episodes.rst",
             category="Evaluation",
             labels={"dataset": "{dataset}", "model": "{model}"},
@@ -32,7 +36,8 @@ rule evaluate:
         gpu=uses_gpu(),
     params:
         areas=test_areas(),
-        config=config,
+        train_floors=eval_train_floors(),
+        config=lambda wc: sim_config(wc, "evaluation", "learning"),
         policies=lambda wc: list(eval_checkpoints(wc)),
     script:
         "../scripts/evaluate.py"

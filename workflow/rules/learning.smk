@@ -7,6 +7,8 @@ rule train:
     """Behaviour cloning (class-balanced, seeded, resumable from last.pt in the model dir)."""
     input:
         frames=train_frames,
+        dense=train_dense,
+        maps=area_map_files(train_areas()),
     output:
         checkpoint="results/models/{dataset}/{model}/checkpoint.pt",
         metrics="results/models/{dataset}/{model}/metrics.csv",
@@ -29,8 +31,10 @@ rule train:
         gpu=uses_gpu(),
     params:
         model=lambda wc: config["models"][wc.model],
-        learning=learning_cfg(),
         seed=config["seed"],
+        areas=train_areas(),
+        camera=lambda wc: config["datasets"][wc.dataset],
+        reads=learn_params,
     script:
         "../scripts/train.py"
 
@@ -39,6 +43,7 @@ rule dagger:
     """DAgger rounds from the BC checkpoint: roll out, label with the expert, render, fine-tune."""
     input:
         frames=train_frames,
+        dense=train_dense,
         checkpoint="results/models/{dataset}/{model}/checkpoint.pt",
         maps=area_map_files(train_areas()),
     output:
@@ -63,6 +68,6 @@ rule dagger:
         gpu=uses_gpu(),
     params:
         areas=train_areas(),
-        config=config,
+        config=lambda wc: sim_config(wc, "learning"),
     script:
         "../scripts/train.py"

@@ -189,12 +189,27 @@ properties:
       type: object
       additionalProperties: false
       properties:
-        modalities: {type: array, items: {type: string, enum: [depth, rgb]}, minItems: 1, default: [depth], description: Image inputs.}
-        encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: One stride-2 convolution per entry.}
-        hidden: {type: integer, minimum: 1, default: 128, description: Width of the image embedding and the policy MLP.}
+        type: {type: string, enum: [cnn_gru, map_gru], default: cnn_gru, description: "cnn_gru - depth CNN + point goal + previous action -> GRU; map_gru - egocentric occupancy / explored / goal / cost-to-go map from depth and pose at two scales -> CNN -> GRU (in the spirit of CMP)."}
+        modalities: {type: array, items: {type: string, enum: [depth]}, minItems: 1, default: [depth], description: Image inputs (depth; the map of map_gru is built from depth).}
+        use_depth: {type: boolean, default: false, description: "map_gru - also encode the depth frame."}
+        encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Depth CNN, one stride-2 convolution per entry.}
+        map_encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Map CNN, one stride-2 convolution per entry.}
+        hidden: {type: integer, minimum: 1, default: 128, description: Width of the embeddings and of the GRU state.}
         aux_weight: {type: number, minimum: 0, default: 0.2, description: Weight of the behaviour-prediction loss.}
         max_depth: {type: number, exclusiveMinimum: 0, default: 10.0, description: Depth clip (m); no hit counts as max_depth.}
         goal_scale: {type: number, exclusiveMinimum: 0, default: 5.0, description: Divisor of the goal distance input.}
+        map:
+          type: object
+          additionalProperties: false
+          default: {}
+          description: The egocentric map of map_gru (and of the classical mapping agent).
+          properties:
+            cell_m: {type: number, exclusiveMinimum: 0, default: 0.1, description: Cell of the map built online (m).}
+            scales: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [1, 4], description: Crop cell = cell_m x scale (0.1 m and 0.4 m).}
+            size: {type: integer, minimum: 8, default: 32, description: Crop side in cells.}
+            canvas_margin_m: {type: number, minimum: 0, default: 8.0, description: Map canvas around the start and goal (m).}
+            obstacle_min_z: {type: number, minimum: 0, default: 0.1, description: Depth points this high above the floor (up to robot.height) are obstacles.}
+            replan_every: {type: integer, minimum: 1, default: 16, description: "Steps between cost-to-go updates while the map changes (at once when new obstacles block the route ahead, or after a collision)."}
   default_models:
     type: array
     items: {type: string}
@@ -207,9 +222,11 @@ properties:
     properties:
       train_areas: {type: array, items: {type: string}, default: [Area_1, Area_2], description: Areas whose renders train the policies.}
       test_areas: {type: array, items: {type: string}, default: [Area_3], description: Unseen areas of the closed-loop evaluation.}
-      val_fraction: {type: number, minimum: 0, exclusiveMaximum: 1, default: 0.15, description: Training paths held out for validation (by path).}
+      val_fraction: {type: number, minimum: 0, exclusiveMaximum: 1, default: 0.1, description: Training paths held out for validation (by path).}
       epochs: {type: integer, minimum: 1, default: 12}
-      batch_size: {type: integer, minimum: 1, default: 128}
+      batch_size: {type: integer, minimum: 1, default: 128, description: Frames per batch (frame-level models of earlier versions).}
+      batch_episodes: {type: integer, minimum: 1, default: 16, description: Episodes per batch of the recurrent policies.}
+      bptt: {type: integer, minimum: 1, default: 32, description: Steps of truncated back-propagation through time.}
       lr: {type: number, exclusiveMinimum: 0, default: 0.001}
       weight_decay: {type: number, minimum: 0, default: 0.00001}
       device: {type: string, pattern: "^(auto|cpu|cuda(:[0-9]+)?)$", default: auto, description: auto uses CUDA when available.}
@@ -238,9 +255,11 @@ properties:
       straight_ratio: {type: [number, "null"], default: null, description: null - trajectories.straight_ratio.}
       baselines:
         type: array
-        items: {type: string, enum: [expert, random, forward_only, goal_follower]}
-        default: [expert, random, forward_only, goal_follower]
+        items: {type: string, enum: [expert, mapping_agent, goal_follower, forward_only, random]}
+        default: [expert, mapping_agent, goal_follower, forward_only, random]
       nthreads: {type: integer, minimum: 0, default: 0, description: Embree threads of the online renderer (0 - all).}
       figure_scale: {type: integer, minimum: 1, default: 2}
       collision_aware: {type: boolean, default: true, description: A learned policy does not repeat a forward move that just collided.}
       compare_plain: {type: boolean, default: false, description: Also evaluate each network without collision-aware decoding.}
+      compare_learned_stop: {type: boolean, default: true, description: "Also evaluate each recurrent network with its own STOP (<name>_learned_stop); the default STOP is the goal sensor's."}
+      train_floors: {type: [array, "null"], items: {type: string}, default: null, description: "Training areas evaluated beside the test areas (null - the first of learning.train_areas)."}

@@ -213,6 +213,11 @@ class EgoMap:
         the cached field over the next ``4 m``), after a collision, or every ``replan_every``
         steps while the map has changed."""
         need = self._cost is None or force
+        if not need and xy is not None:
+            r, c = (int(v) for v in self.cell_of(float(xy[0]), float(xy[1])))
+            H, W = self.shape
+            # the robot stands where the inflated map says it cannot: plan again from here
+            need = 0 <= r < H and 0 <= c < W and not np.isfinite(self._cost[r, c]) and self._cost_step != self.steps
         if not need and self._dirty:
             need = self.steps - self._cost_step >= self.spec.replan_every
             if not need and xy is not None:
@@ -221,13 +226,18 @@ class EgoMap:
             p = self.spec.plan_pool
             free = self.traversable()
             H, W = self.shape
+            if xy is not None:  # the robot's own cell is free, whatever the inflation says
+                r, c = (int(v) for v in self.cell_of(float(xy[0]), float(xy[1])))
+                free = free.copy()
+                free[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2] = True
+            fine = free
             if p > 1:
                 free = free.reshape(H // p, p, W // p, p).any(axis=(1, 3))
             gr, gc = self._goal_rc
             gr, gc = gr // p, gc // p
             free[gr, gc] = True
             d = self._graph.distances(free, gr * (W // p) + gc)
-            self._cost = _refine(d, p, self.spec.cell, self.traversable()) if p > 1 else d
+            self._cost = _refine(d, p, self.spec.cell, fine) if p > 1 else d
             self._cost_step = self.steps
             self._dirty = False
             self.replans = getattr(self, "replans", 0) + 1
@@ -241,6 +251,15 @@ class EgoMap:
         out = []
         if cost is None or not (0 <= r < H and 0 <= c < W):
             return out
+        if not np.isfinite(cost[r, c]):  # inside an inflated obstacle: start from the best cell nearby
+            r0, r1, c0, c1 = max(0, r - 3), min(H, r + 4), max(0, c - 3), min(W, c + 4)
+            win = cost[r0:r1, c0:c1]
+            if not np.isfinite(win).any():
+                return out
+            rr, cc = np.mgrid[r0:r1, c0:c1]
+            j = int(np.argmin(win + np.hypot(rr - r, cc - c) * self.spec.cell))
+            r, c = int(rr.ravel()[j]), int(cc.ravel()[j])
+            out.append((r, c))
         for _ in range(n):
             best, br, bc = cost[r, c], r, c
             for dr in (-1, 0, 1):

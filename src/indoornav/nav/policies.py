@@ -198,6 +198,21 @@ class MappingAgent(Policy):
                      for e in self.episodes]
         self.memory = CollisionMemory(len(self.episodes), world.space.turn_angle)
 
+    def _lattice(self, i: int, m: EgoMap, x: float, y: float, yaw: float, bearing: float, space) -> int:
+        """The expert's heading rule on the robot's own map: of the headings reachable by whole
+        turns, the one nearest the bearing that is not known blocked here (a FORWARD there
+        collided); FORWARD when it is the current heading, else one turn."""
+        turn = space.turn_angle
+        n = max(1, int(round(math.pi / turn)))
+        blocked = self.memory.blocked[i]
+        ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
+        for k in ks:
+            h = yaw + k * turn
+            if any(abs(float(wrap_angle(h - b))) < self.memory.half for b in blocked):
+                continue
+            return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)
+        return TURN_LEFT
+
     def act(self, idx, poses, prev_action, obs):
         depth = obs["depth"]
         out = np.empty(len(idx), np.int64)
@@ -213,9 +228,8 @@ class MappingAgent(Policy):
             if math.hypot(e.goal_x - x, e.goal_y - y) <= self.world.success_distance - 1e-3:
                 a = STOP
             else:
-                err = m.subgoal(poses[k], self.lookahead)[1]
-                a = MOVE_FORWARD if abs(err) <= 0.5 * space.turn_angle + 1e-9 else (TURN_LEFT if err > 0 else TURN_RIGHT)
-                a = self.memory.decode(i, poses[k], a, None)
+                bearing = yaw + m.subgoal(poses[k], self.lookahead)[1]
+                a = self._lattice(i, m, x, y, yaw, bearing, space)
             self.memory.remember(i, poses[k], a)
             out[k] = a
         return out
