@@ -177,6 +177,10 @@ class Renderer:
             o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, np.float32)),
             o3d.core.Tensor(np.ascontiguousarray(mesh.triangles.astype(np.uint32))),
         )
+        # Embree builds its BVH on the first cast: do it here (0.5 s for 1.4 M triangles), so that
+        # the render loop and its frames/s are the per-frame work alone.
+        self.scene.cast_rays(o3d.core.Tensor(np.zeros((1, 6), np.float32) + np.float32([0, 0, 0, 0, 0, 1])),
+                             nthreads=self.nthreads)
         # Camera-frame ray directions with z = 1 (so t_hit is the z-depth), pixel centres.
         W, H = camera.width, camera.height
         u = (np.arange(W, dtype=np.float64) - camera.cx) / camera.fx
