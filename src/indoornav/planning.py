@@ -748,9 +748,9 @@ def resample_polyline(points, step: float) -> np.ndarray:
 
 
 def shortcut(cmap: ClearanceMap, points: np.ndarray, min_clearance: float | None = None,
-             window: int = 400) -> np.ndarray:
+             window: int = 400, max_jump_m: float = 12.0) -> np.ndarray:
     """Greedy string pulling: from each kept vertex jump to the farthest vertex (within
-    ``window`` vertices) that it sees along a valid segment.
+    ``window`` vertices and ``max_jump_m`` of path length) that it sees along a valid segment.
 
     With ``min_clearance`` a shortcut must also keep that clearance (or the lower clearance
     of the stretch of path it replaces), so the result never gets closer to obstacles.
@@ -762,11 +762,13 @@ def shortcut(cmap: ClearanceMap, points: np.ndarray, min_clearance: float | None
     if n <= 2:
         return p.copy()
     vclr = cmap.clearance_at(p[:, 0], p[:, 1]) if min_clearance is not None else None
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    reach = np.searchsorted(arc, arc + max_jump_m, side="right")  # first vertex beyond the jump
     out = [0]
     i = 0
     chunk = 32
     while i < n - 1:
-        hi = min(n, i + 1 + window)  # candidates i + 1 .. hi - 1
+        hi = max(i + 2, min(n, i + 1 + window, int(reach[i])))  # candidates i + 1 .. hi - 1
         need_all = None
         if vclr is not None:
             need_all = np.minimum(min_clearance, np.minimum.accumulate(vclr[i:hi])[1:])  # for j = i + 1 ..
