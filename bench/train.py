@@ -1,10 +1,11 @@
 """Training and closed-loop evaluation throughput on the CPU (or CUDA when present).
 
-Prints training samples/s of the default model (64 x 64 depth) against its inference-only
-rate measured in the same process, and closed-loop evaluation steps/s (render + network + simulator)
-against the blind forward-only policy on the same episodes (simulator alone).
+Prints training steps/s of a recurrent model (``--model cnn_gru`` over 64 x 64 depth, or
+``map_gru`` over the egocentric map) against its inference-only rate measured in the same
+process, and closed-loop evaluation steps/s (render + mapping + network + simulator) against the
+blind forward-only policy on the same episodes (simulator alone).
 
-    .venv/bin/python bench/train.py [--frames 2048] [--episodes 16] [--steps 60] [--threads 2]
+    .venv/bin/python bench/train.py [--model map_gru] [--frames 2048] [--episodes 16] [--steps 60] [--threads 1]
 """
 
 from __future__ import annotations
@@ -22,19 +23,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from indoornav.actions import ActionSpace  # noqa: E402
 from indoornav.evaluation import (  # noqa: E402
     ForwardOnlyPolicy,
-    NetworkPolicy,
     PlanRaycastRenderer,
     World,
     make_renderer,
     simulate,
     two_room_plan,
 )
-from indoornav.learning import FrameArrays, LearnedPolicy, train_policy  # noqa: E402
+from indoornav.nav.policies import RecurrentNetPolicy  # noqa: E402
+from indoornav.nav.sequences import Sequences, run_epoch, train_sequences  # noqa: E402
+from indoornav.nav.training import learning_config, model_config  # noqa: E402
 from indoornav.rendering import CameraSpec  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="map_gru", choices=["cnn_gru", "map_gru"])
     ap.add_argument("--frames", type=int, default=2048)
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--episodes", type=int, default=16)
@@ -46,28 +49,32 @@ def main() -> None:
 
     torch.set_num_threads(a.threads)
     rng = np.random.default_rng(0)
-    n = a.frames
-    data = FrameArrays(
-        goal=np.stack([rng.uniform(0, 10, n), rng.uniform(-np.pi, np.pi, n)], 1),
-        prev_action=rng.integers(-1, 4, n),
-        action=rng.integers(0, 4, n),
-        behavior=rng.integers(0, 5, n),
-        path_key=np.array([f"A/s/{i // 50}" for i in range(n)], dtype=object),
-        area=np.full(n, "A", dtype=object),
-        depth=rng.integers(0, 10000, (n, 64, 64)).astype(np.uint16),
+    n, L = a.frames, 100
+    E = n // L
+    mcfg = model_config({"type": a.model})
+    seqs = Sequences(
+        offsets=np.arange(0, E * L + 1, L), key=np.array([f"A/s/{i}" for i in range(E)], object),
+        area=np.full(E, "A", object), goal=np.stack([rng.uniform(0, 10, E * L), rng.uniform(-np.pi, np.pi, E * L)], 1),
+        prev_action=rng.integers(-1, 4, E * L), action=rng.integers(0, 4, E * L),
+        ties=np.eye(4, dtype=bool)[rng.integers(0, 4, E * L)], behavior=rng.integers(0, 5, E * L),
+        pose=np.zeros((E * L, 3)), depth=rng.integers(0, 10000, (E * L, 64, 64)).astype(np.uint16),
+        egomap=rng.integers(0, 255, (E * L, 8, 32, 32)).astype(np.uint8), subgoal=rng.uniform(-1, 1, (E * L, 2)),
     )
-    mcfg = {"modalities": ["depth"], "encoder_channels": [32, 64, 64], "hidden": 128}
+    lcfg = learning_config({"epochs": a.epochs, "val_fraction": 0.0, "num_threads": a.threads})
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
-        ck = train_policy(data, d, mcfg, {"epochs": a.epochs, "val_fraction": 0.0, "num_threads": a.threads}, seed=0)
+        ck = train_sequences(seqs, d, mcfg, lcfg, seed=0)
         dt = time.perf_counter() - t
-    train_sps = n * a.epochs / dt
-    pol = LearnedPolicy(ck)
+    train_sps = len(seqs) * a.epochs / dt
+    cam = CameraSpec(64, 64, 90.0, 0.8)
+    pol = RecurrentNetPolicy(ck, "net", "auto", camera=cam, robot={"radius": 0.18})
+    import torch as _t
+
     t = time.perf_counter()
-    pol.logits(data)
-    infer_sps = n / (time.perf_counter() - t)
-    print(f"device {pol.device}, threads {a.threads}")
-    print(f"training:  {train_sps:9.1f} samples/s  (inference only {infer_sps:9.1f} samples/s; train/infer = {train_sps / infer_sps:.3f})")
+    run_epoch(pol.model, seqs, np.arange(E), pol.mcfg, lcfg, _t.ones(4), pol.device)
+    infer_sps = len(seqs) / (time.perf_counter() - t)
+    print(f"model {a.model}, device {pol.device}, threads {a.threads}")
+    print(f"training:  {train_sps:9.1f} steps/s  (forward only {infer_sps:9.1f} steps/s; train/forward = {train_sps / infer_sps:.3f})")
 
     fp = Path("results/floorplans") / a.area
     mesh = Path("results/scenes") / a.area / "mesh.ply"
@@ -85,13 +92,13 @@ def main() -> None:
         where = "two-room map (floor-plan ray caster)"
     eps = world.sample_episodes(a.episodes, 0, 2.0, 30.0)
     rates = {}
-    for name, p in (("forward_only", ForwardOnlyPolicy()), ("network", NetworkPolicy(pol, "bc"))):
+    for name, p in (("forward_only", ForwardOnlyPolicy()), ("network", pol)):
         t = time.perf_counter()
         ro = simulate(world, eps, p, 0, renderer, a.steps)
         steps = sum(r["steps"] for r in ro.records)
         rates[name] = steps / (time.perf_counter() - t)
     print(f"evaluation on {where}: {a.episodes} episodes x <= {a.steps} steps")
-    print(f"  network policy (render + CNN + sim): {rates['network']:9.1f} steps/s")
+    print(f"  {a.model} policy (render + map + net + sim): {rates['network']:9.1f} steps/s")
     print(f"  forward-only (sim alone):            {rates['forward_only']:9.1f} steps/s  (network/forward = {rates['network'] / rates['forward_only']:.3f})")
 
 

@@ -5,14 +5,24 @@ import logging
 
 import pytest
 
-from indoornav.learning import CheckpointError, LearnedPolicy, load_checkpoint, load_frames, train_policy
-from test_learning import FAST, TINY, make_shard
+from indoornav.evaluation import network_policies
+from indoornav.learning import CheckpointError, load_checkpoint
+from indoornav.nav.sequences import train_sequences
+from indoornav.nav.mapping import camera_from_dataset
+from indoornav.nav.training import demonstrations, learning_config, model_config
+from test_learning import CONFIG, FAST, TINY, make_run
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    shard = make_shard(tmp_path_factory.mktemp("ck_renders"), n_paths=3, steps=6)
-    return load_frames([shard], ["depth"])
+    root = tmp_path_factory.mktemp("ck_run")
+    run = make_run(root, n_paths=3)
+    cam = camera_from_dataset(CONFIG["datasets"]["tiny"], CONFIG["robot"])
+    return demonstrations([run["frames"]], run["plans"], CONFIG, model_config(TINY), cam)[0]
+
+
+def train_policy(seqs, out_dir, mcfg, lcfg, seed):
+    return train_sequences(seqs, out_dir, model_config(mcfg), learning_config(lcfg), seed)
 
 
 def _foreign(path, kind):
@@ -60,6 +70,6 @@ def test_checkpoint_without_required_keys_names_them(data, tmp_path):
     p = tmp_path / "old.pt"
     torch.save(old, p)
     with pytest.raises(CheckpointError, match=r"old.pt: checkpoint lacks model_config \(written by indoornav 0.0.9"):
-        LearnedPolicy.from_checkpoint(p, "cpu")
+        network_policies({"old": p}, {"collision_aware": True}, CONFIG, CONFIG["datasets"]["tiny"], "cpu")
     with pytest.raises(CheckpointError, match=r"lacks optimizer_state"):
         load_checkpoint(p, required=("model_state", "optimizer_state"))

@@ -29,7 +29,6 @@ import numpy as np
 
 from .actions import (
     ACTIONS,
-    BEHAVIOR_ID,
     MOVE_FORWARD,
     N_ACTIONS,
     STOP,
@@ -59,7 +58,7 @@ EVAL_DEFAULTS: dict[str, Any] = {
     "nthreads": 0,
     "figure_scale": 2,
     "collision_aware": True,  # networks mask FORWARD at headings where it was just blocked (NetworkPolicy)
-    "compare_plain": False,  # also evaluate every network without that decoding ("<name>_plain")
+    "compare_plain": False,  # also evaluate every network without collision-aware decoding ("<name>_plain")
     "compare_learned_stop": True,  # also evaluate recurrent networks with their own STOP ("<name>_learned_stop")
     "train_floors": None,  # training areas evaluated beside the test areas (None: the first of learning.train_areas)
 }
@@ -509,58 +508,6 @@ class GoalFollowerPolicy(Policy):
         return out
 
 
-class NetworkPolicy(Policy):
-    """A trained :class:`indoornav.learning.LearnedPolicy` in the loop (greedy over its logits).
-
-    ``avoid_collisions`` (collision-aware decoding): the agent sees its point goal (GPS+compass)
-    every step, so a MOVE_FORWARD that left (rho, phi) unchanged was blocked. At that position the
-    blocked headings are remembered; while facing one, FORWARD is masked and the agent keeps
-    turning (the direction of its last turn, else its preferred one). Uses only the agent's own
-    observations and actions; ``False`` gives the plain argmax policy.
-    """
-
-    needs_obs = True
-
-    def __init__(self, learned, name: str = "model", avoid_collisions: bool = True):
-        self.learned = learned
-        self.name = name
-        self.modalities = tuple(learned.modalities)
-        self.avoid_collisions = bool(avoid_collisions)
-
-    def reset(self, world, episodes, seed):
-        super().reset(world, episodes, seed)
-        n = len(self.episodes)
-        self._last = [None] * n  # (rho, phi, action)
-        self._blocked: list[list[float]] = [[] for _ in range(n)]
-
-    def act(self, idx, poses, prev_action, obs):
-        from .learning import point_goal
-
-        gx = np.array([self.episodes[i].goal_x for i in idx])
-        gy = np.array([self.episodes[i].goal_y for i in idx])
-        rho, phi = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], gx, gy)
-        obs = obs or {}
-        logits = self.learned.logits_batch(np.stack([rho, phi], 1), prev_action, obs.get("depth"), obs.get("rgb"))
-        act = logits.argmax(1).astype(np.int64)
-        if not self.avoid_collisions:
-            return act
-        half = 0.5 * self.world.space.turn_angle + 1e-6
-        for k, i in enumerate(idx):
-            last = self._last[i]
-            if last is not None:
-                if abs(rho[k] - last[0]) > 1e-9:
-                    self._blocked[i] = []  # moved: a new position
-                elif last[2] == MOVE_FORWARD:
-                    self._blocked[i].append(last[1])  # blocked forward at this heading
-            if act[k] == MOVE_FORWARD and any(abs(float(wrap_angle(phi[k] - b))) < half for b in self._blocked[i]):
-                if last is not None and last[2] in (TURN_LEFT, TURN_RIGHT):
-                    act[k] = last[2]
-                else:
-                    act[k] = TURN_LEFT if logits[k, TURN_LEFT] >= logits[k, TURN_RIGHT] else TURN_RIGHT
-            self._last[i] = (float(rho[k]), float(phi[k]), int(act[k]))
-        return act
-
-
 class ScriptedPolicy(Policy):
     """Plays fixed action lists (one per episode); STOP after the list ends. For tests."""
 
@@ -934,29 +881,29 @@ def make_renderer(mesh_ply, mesh_labels, plan: FloorPlan, dataset_cfg: dict, rob
 
 
 def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: dict, device: str = "auto") -> list[Policy]:
-    """The closed-loop policies of trained checkpoints: recurrent ones (:mod:`indoornav.nav`)
-    with STOP by the goal sensor (and ``<name>_learned_stop`` with the network's own STOP when
-    ``evaluation.compare_learned_stop``), frame-level ones of earlier versions as before."""
-    from .learning import LearnedPolicy, load_checkpoint
+    """The closed-loop policies of trained recurrent checkpoints (:mod:`indoornav.nav`) with STOP
+    by the goal sensor, and ``<name>_learned_stop`` with the network's own STOP when
+    ``evaluation.compare_learned_stop``."""
+    from .learning import CheckpointError, load_checkpoint
     from .nav.mapping import camera_from_dataset
     from .nav.policies import RecurrentNetPolicy
 
     robot = config.get("robot") or {}
-    margin = float((config.get("trajectories") or {}).get("margin", 0.05))
+    traj = config.get("trajectories") or {}
+    margin = float(traj.get("margin", 0.05))
+    look = float(traj.get("lookahead_m", 0.6))
     camera = camera_from_dataset(dataset_cfg, robot)
     ca = bool(ecfg["collision_aware"])
     pols: list[Policy] = []
     for name, path in checkpoints.items():
         ck = load_checkpoint(path)
-        if "inputs" in (ck.get("model_config") or {}):
-            pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin))
-            if ecfg.get("compare_learned_stop"):
-                pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin))
-        else:
-            lp = LearnedPolicy(ck, device)
-            pols.append(NetworkPolicy(lp, name, avoid_collisions=ca))
-            if ecfg["compare_plain"] and ca:
-                pols.append(NetworkPolicy(lp, f"{name}_plain", avoid_collisions=False))
+        if "inputs" not in (ck.get("model_config") or {}):
+            raise CheckpointError(f"{path}: a frame-level policy of an earlier indoornav; delete it and rerun the train rule")
+        pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin, look))
+        if ecfg.get("compare_learned_stop"):
+            pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin, look))
+        if ecfg.get("compare_plain") and ca:
+            pols.append(RecurrentNetPolicy(ck, f"{name}_plain", device, "goal_sensor", False, camera, robot, margin, look))
     return pols
 
 
@@ -1092,24 +1039,6 @@ class PlanRaycastRenderer:
         return out
 
 
-def samples_to_frames(samples: dict, area: str, tag: str):
-    """DAgger / expert-labelled samples (from :func:`simulate`) as :class:`learning.FrameArrays`."""
-    from .learning import IGNORE, FrameArrays, point_goal
-
-    rho, phi = point_goal(samples["x"], samples["y"], samples["yaw"], samples["goal_x"], samples["goal_y"])
-    n = len(rho)
-    return FrameArrays(
-        goal=np.stack([rho, phi], 1),
-        prev_action=np.asarray(samples["prev_action"], np.int64),
-        action=np.asarray(samples["action"], np.int64),
-        behavior=np.full(n, IGNORE, np.int64),
-        path_key=np.array([f"{area}/{tag}/{int(e)}" for e in samples["episode"]], dtype=object),
-        area=np.full(n, area, dtype=object),
-        depth=samples.get("depth"),
-        rgb=samples.get("rgb"),
-    )
-
-
 def two_room_plan(resolution: float = 0.05, width: float = 8.0, height: float = 6.0, door: tuple[float, float] = (2.4, 3.6)) -> FloorPlan:
     """A hand-built map for tests and demos: two rooms (office_1 west, office_2 east) split by a
     0.2 m wall at x = width / 2 with a doorway at y in ``door``; 0.2 m outer walls."""
@@ -1125,114 +1054,6 @@ def two_room_plan(resolution: float = 0.05, width: float = 8.0, height: float = 
     plan.room_names = {1: "office_1", 2: "office_2"}
     plan.meta = {"floor_z": 0.0}
     return plan
-
-
-def expert_frames(world: World, renderer, n_episodes: int, seed: int, modalities=("depth",), max_steps: int = 300):
-    """Expert demonstrations collected in the simulator (for tests and DAgger's seed data)."""
-    eps = world.sample_episodes(n_episodes, derive_seed(seed, "expert_frames", world.area))
-    ro = simulate(world, eps, ExpertPolicyAdapter(), seed, renderer, max_steps, label_expert=True, beta=1.0, record_modalities=modalities)
-    return samples_to_frames(ro.samples, world.area or "area", "expert"), ro
-
-
-# ----------------------------------------------------------------------------------------
-# DAgger
-# ----------------------------------------------------------------------------------------
-
-
-def dagger_stage(
-    frames: Sequence[str | os.PathLike],
-    bc_checkpoint: str | os.PathLike,
-    out_checkpoint: str | os.PathLike,
-    areas: dict[str, dict[str, str]],
-    config: dict,
-    dataset: str,
-    model_name: str = "",
-    renderer_factory: Callable | None = None,
-) -> dict:
-    """DAgger (Ross et al. 2011) from a behaviour-cloning checkpoint, in the *training* areas.
-
-    Each round rolls the current policy out on fresh episodes of every training area
-    (``learning.dagger.episodes_per_round`` in all), executing the expert's action instead with
-    probability ``beta ** (round + 1)``, labels every visited state with the expert's action
-    (``ExpertPolicy.act`` from that pose), renders it, adds it to the training set and fine-tunes
-    the current weights for ``learning.dagger.epochs`` epochs. Writes the final checkpoint,
-    metrics.csv (all BC and DAgger epochs) and curve.png beside ``out_checkpoint``.
-    """
-    from .learning import (
-        FrameArrays,
-        LearnedPolicy,
-        LearningError,
-        finish_outputs,
-        learning_config,
-        load_checkpoint,
-        load_frames,
-        model_config,
-        train_policy,
-    )
-
-    seed = int(config.get("seed", 0))
-    lcfg = learning_config(config.get("learning"))
-    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
-    dag = lcfg["dagger"]
-    bc = load_checkpoint(bc_checkpoint)
-    mcfg = model_config(bc["model_config"])
-    dcfg = (config.get("datasets") or {}).get(dataset)
-    if dcfg is None:
-        raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the DAgger renders)")
-    leak = sorted(set(areas) & set(lcfg["test_areas"]))
-    if leak:
-        raise LearningError(f"DAgger areas include test areas {leak} (learning.test_areas); use learning.train_areas only")
-    robot = config.get("robot") or {}
-    out_checkpoint = Path(out_checkpoint)
-    out_dir = out_checkpoint.parent
-    data = load_frames(frames, mcfg["modalities"])
-    state = bc["model_state"]
-    policy = LearnedPolicy(bc, str(lcfg["device"]))
-    history = [dict(r, stage="bc") for r in bc["metrics"]]
-    worlds, renderers = {}, {}
-    for area, files in sorted(areas.items()):
-        worlds[area] = load_world(files["floorplan"], config, area)
-        if renderer_factory is not None:
-            renderers[area] = renderer_factory(worlds[area].plan, dcfg, robot, files)
-        else:
-            renderers[area] = make_renderer(files["mesh"], files["labels"], worlds[area].plan, dcfg, robot)
-    n_areas = max(1, len(areas))
-    per_area = max(1, int(math.ceil(int(dag["episodes_per_round"]) / n_areas)))
-    rounds_info = []
-    ck = bc
-    for rnd in range(int(dag["rounds"])):
-        beta = float(dag["beta"]) ** (rnd + 1)
-        new_parts: list[FrameArrays] = []
-        succ = []
-        for area in sorted(areas):
-            w = worlds[area]
-            eps = w.sample_episodes(per_area, derive_seed(seed, "dagger", area, rnd), float(dag.get("min_geodesic_m", 1.0)),
-                                    float((config.get("trajectories") or {}).get("max_geodesic_m", 30.0)))
-            net = NetworkPolicy(policy, "dagger", avoid_collisions=bool(ecfg["collision_aware"]))
-            ro = simulate(w, eps, net, derive_seed(seed, "dagger", area, rnd, "mix"),
-                          renderers[area], int(dag["max_steps"]), label_expert=True, beta=beta,
-                          record_modalities=tuple(mcfg["modalities"]))
-            new_parts.append(samples_to_frames(ro.samples, area, f"dagger{rnd}"))
-            succ += [r["success"] for r in ro.records]
-        new = FrameArrays.concatenate(new_parts)
-        data = FrameArrays.concatenate([data, new])
-        info = {"round": rnd, "beta": beta, "new_states": len(new), "total_states": len(data),
-                "rollout_success": float(np.mean(succ)) if succ else None}
-        log.info("DAgger round %d: %s", rnd, info)
-        ck = train_policy(data, out_dir / f"round_{rnd}", mcfg, lcfg, seed, epochs=int(dag["epochs"]), init_state=state,
-                          tag=f"dagger{rnd}", extra_meta={"dataset": dataset, "model": model_name})
-        state = ck["model_state"]
-        policy = LearnedPolicy(ck, str(lcfg["device"]))
-        e0 = len(history)
-        history += [dict(r, epoch=e0 + i, stage=f"dagger{rnd}") for i, r in enumerate(ck["metrics"])]
-        info["val_acc"] = ck["metrics"][-1]["val_acc"] if ck["metrics"] else None
-        rounds_info.append(info)
-    final = dict(ck)
-    final["metrics"] = history
-    final["meta"] = {"dataset": dataset, "model": model_name, "variant": "dagger", "rounds": rounds_info,
-                     "bc_dataset_hash": bc["dataset_hash"], "areas": sorted(areas)}
-    finish_outputs(final, out_dir, out_checkpoint)
-    return final
 
 
 def area_inputs(areas) -> dict[str, dict[str, str]]:

@@ -1,19 +1,12 @@
-"""Imitation learning: the frames dataset, the policy network and behaviour-cloning training.
-
-Observation (Habitat PointNav with GPS+compass): the chosen image modalities (depth in metres
-clipped to ``max_depth`` and scaled to [0, 1], RGB scaled to [0, 1]), the point goal relative
-to the current pose as (rho, phi) (encoded as rho / goal_scale, cos phi, sin phi) and the
-previous action (``-1`` at the first step, embedded as a fifth token). Targets: the expert
-action (Habitat ids, :mod:`indoornav.actions`) and the behaviour label (auxiliary head).
-
-The policy is frame-level: CNN(images) + point goal + previous action -> MLP -> action logits
-and behaviour logits. Keyframe datasets skip steps, and DAgger adds isolated states, so a GRU
-over a path's frames would see gaps and states the expert never visited in sequence; the
-previous action plus the exact point goal carry the short-term context the policy needs.
+"""Imitation-learning plumbing shared by the policies of :mod:`indoornav.nav`: the rendered
+frames in memory (:class:`FrameArrays`, :func:`load_frames`), the point goal and depth
+encodings, deterministic and resumable checkpoints (written atomically after every epoch;
+``last.pt`` of another format is set aside, not fatal), the metrics CSV and training curve.
 
 Training is deterministic on the CPU: each epoch's shuffling and any randomness derive from
-``derive_seed(seed, "train", epoch)``, so resuming from ``last.pt`` (written atomically after
-every epoch) reproduces an uninterrupted run bit for bit.
+``derive_seed(seed, "train", tag, epoch)``, so resuming from ``last.pt`` reproduces an
+uninterrupted run bit for bit. The models and their training are :mod:`indoornav.nav.models`
+and :mod:`indoornav.nav.sequences`.
 """
 
 from __future__ import annotations
@@ -23,16 +16,15 @@ import hashlib
 import io as _io
 import json
 import logging
-import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from .actions import BEHAVIOR_ID, BEHAVIORS, N_ACTIONS, wrap_angle
-from .artifacts import atomic_path, derive_seed, read_png, versions, write_png_atomic, write_text_atomic
+from .artifacts import atomic_path, derive_seed, versions, write_png_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -47,81 +39,6 @@ class LearningError(ValueError):
 # ----------------------------------------------------------------------------------------
 # Configuration
 # ----------------------------------------------------------------------------------------
-
-MODEL_DEFAULTS: dict[str, Any] = {
-    "modalities": ["depth"],
-    "encoder_channels": [32, 64, 64],
-    "hidden": 128,
-    "aux_weight": 0.2,
-    "max_depth": 10.0,
-    "goal_scale": 5.0,
-}
-
-LEARNING_DEFAULTS: dict[str, Any] = {
-    "train_areas": ["Area_1", "Area_2"],
-    "test_areas": ["Area_3"],
-    "val_fraction": 0.15,
-    "epochs": 12,
-    "batch_size": 128,
-    "lr": 1e-3,
-    "weight_decay": 1e-5,
-    "device": "auto",
-    "num_threads": 0,
-    "dagger": {"enabled": False, "rounds": 2, "episodes_per_round": 40, "beta": 0.5, "epochs": 4, "max_steps": 300,
-               "min_geodesic_m": 1.0},
-}
-
-
-def model_config(cfg: dict | None, where: str = "models.<name>") -> dict[str, Any]:
-    """The model config with defaults filled in, validated."""
-    out = dict(MODEL_DEFAULTS)
-    out.update(cfg or {})
-    mods = out["modalities"]
-    if isinstance(mods, str):
-        mods = [mods]
-    mods = list(mods)
-    if not mods or any(m not in MODALITIES for m in mods):
-        raise LearningError(f"{where}.modalities = {out['modalities']!r}: expected a non-empty list of {MODALITIES}")
-    out["modalities"] = [m for m in MODALITIES if m in mods]  # canonical order: depth then rgb
-    if out.get("input_hw") is not None:
-        out["input_hw"] = [int(v) for v in out["input_hw"]]
-    ch = out["encoder_channels"]
-    if not isinstance(ch, (list, tuple)) or not ch or any(int(c) < 1 for c in ch):
-        raise LearningError(f"{where}.encoder_channels = {ch!r}: expected a list of positive ints, e.g. [32, 64, 64]")
-    out["encoder_channels"] = [int(c) for c in ch]
-    for key in ("hidden",):
-        if int(out[key]) < 1:
-            raise LearningError(f"{where}.{key} = {out[key]!r}: must be a positive int")
-        out[key] = int(out[key])
-    for key in ("aux_weight", "max_depth", "goal_scale"):
-        v = float(out[key])
-        if not math.isfinite(v) or v < 0 or (key != "aux_weight" and v == 0):
-            raise LearningError(f"{where}.{key} = {out[key]!r}: must be a finite number >= 0 (> 0 for {key})")
-        out[key] = v
-    return out
-
-
-def learning_config(cfg: dict | None, where: str = "learning") -> dict[str, Any]:
-    out = json.loads(json.dumps(LEARNING_DEFAULTS))
-    cfg = dict(cfg or {})
-    dag = cfg.pop("dagger", None) or {}
-    out.update(cfg)
-    out["dagger"].update(dag)
-    if not 0.0 <= float(out["val_fraction"]) < 1.0:
-        raise LearningError(f"{where}.val_fraction = {out['val_fraction']!r}: must be in [0, 1)")
-    for key in ("epochs", "batch_size"):
-        if int(out[key]) < 1:
-            raise LearningError(f"{where}.{key} = {out[key]!r}: must be a positive int")
-        out[key] = int(out[key])
-    if float(out["lr"]) <= 0:
-        raise LearningError(f"{where}.lr = {out['lr']!r}: must be > 0")
-    if str(out["device"]) not in ("auto", "cpu", "cuda") and not str(out["device"]).startswith("cuda:"):
-        raise LearningError(f"{where}.device = {out['device']!r}: expected auto, cpu or cuda[:N]")
-    b = float(out["dagger"]["beta"])
-    if not 0.0 <= b <= 1.0:
-        raise LearningError(f"{where}.dagger.beta = {b!r}: must be in [0, 1] (probability of executing the expert action)")
-    return out
-
 
 def pick_device(name: str = "auto"):
     import torch
@@ -147,12 +64,6 @@ def point_goal(x, y, yaw, goal_x, goal_y) -> tuple[np.ndarray, np.ndarray]:
     rho = np.hypot(dx, dy)
     phi = wrap_angle(np.arctan2(dy, dx) - np.asarray(yaw, np.float64))
     return rho, phi
-
-
-def goal_features(rho, phi, goal_scale: float) -> np.ndarray:
-    rho = np.asarray(rho, np.float64)
-    phi = np.asarray(phi, np.float64)
-    return np.stack([rho / goal_scale, np.cos(phi), np.sin(phi)], axis=-1).astype(np.float32)
 
 
 def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
@@ -294,131 +205,6 @@ def split_by_path(data: FrameArrays, val_fraction: float, seed: int) -> tuple[np
     return np.nonzero(~is_val)[0], np.nonzero(is_val)[0]
 
 
-def make_inputs(data: FrameArrays, idx, mcfg: dict, device=None) -> dict:
-    """Model input tensors for the frames ``idx``."""
-    import torch
-
-    idx = np.asarray(idx)
-    chans = []
-    if "depth" in mcfg["modalities"]:
-        if data.depth is None:
-            raise LearningError("model uses depth but the data holds no depth images")
-        d = data.depth[idx].astype(np.float32) / 1000.0
-        d = np.where(d <= 0, mcfg["max_depth"], d)  # no hit = far away
-        chans.append(np.clip(d, 0, mcfg["max_depth"])[:, None] / mcfg["max_depth"])
-    if "rgb" in mcfg["modalities"]:
-        if data.rgb is None:
-            raise LearningError("model uses rgb but the data holds no rgb images")
-        chans.append(data.rgb[idx].transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
-    img = np.concatenate(chans, axis=1)
-    g = goal_features(data.goal[idx, 0], data.goal[idx, 1], mcfg["goal_scale"])
-    pa = data.prev_action[idx].copy()
-    pa[pa < 0] = N_ACTIONS  # "no previous action" token
-    out = {
-        "image": torch.from_numpy(np.ascontiguousarray(img)),
-        "goal": torch.from_numpy(g),
-        "prev_action": torch.from_numpy(pa.astype(np.int64)),
-    }
-    if device is not None:
-        out = {k: v.to(device) for k, v in out.items()}
-    return out
-
-
-def _torch_dataset_cls():
-    import torch
-
-    class FrameDataset(torch.utils.data.Dataset):
-        """A torch Dataset over in-memory frames: item = (inputs dict, action, behaviour)."""
-
-        def __init__(self, data: FrameArrays, mcfg: dict, indices=None):
-            self.data = data
-            self.mcfg = model_config(mcfg)
-            self.indices = np.arange(len(data)) if indices is None else np.asarray(indices)
-
-        def __len__(self):
-            return len(self.indices)
-
-        def __getitem__(self, i):
-            j = self.indices[i : i + 1]
-            x = {k: v[0] for k, v in make_inputs(self.data, j, self.mcfg).items()}
-            return x, int(self.data.action[j[0]]), int(self.data.behavior[j[0]])
-
-    return FrameDataset
-
-
-def FrameDataset(data: FrameArrays, mcfg: dict, indices=None):
-    """torch Dataset over in-memory frames (see :func:`load_frames`)."""
-    return _torch_dataset_cls()(data, mcfg, indices)
-
-
-# ----------------------------------------------------------------------------------------
-# Model
-# ----------------------------------------------------------------------------------------
-
-
-def build_model(mcfg: dict, input_hw: tuple[int, int] | None = None):
-    """The policy network; ``input_hw`` (image height, width) defaults to ``mcfg["input_hw"]``."""
-    import torch
-    from torch import nn
-
-    mcfg = model_config(mcfg)
-    hw = input_hw or mcfg.get("input_hw")
-    if hw is None:
-        raise LearningError("build_model needs the image size (input_hw), e.g. (64, 64)")
-    fh, fw = int(hw[0]), int(hw[1])
-    in_ch = (1 if "depth" in mcfg["modalities"] else 0) + (3 if "rgb" in mcfg["modalities"] else 0)
-
-    class NavPolicy(nn.Module):
-        def __init__(self):
-            super().__init__()
-            layers: list[nn.Module] = []
-            c = in_ch
-            for k, co in enumerate(mcfg["encoder_channels"]):
-                ks = 5 if k == 0 else 3
-                layers += [nn.Conv2d(c, co, ks, stride=2, padding=ks // 2), nn.ReLU(inplace=True)]
-                c = co
-            oh, ow = fh, fw
-            for k in range(len(mcfg["encoder_channels"])):
-                ks = 5 if k == 0 else 3
-                oh, ow = (oh + 2 * (ks // 2) - ks) // 2 + 1, (ow + 2 * (ks // 2) - ks) // 2 + 1
-            # pool down to at most 4 x 4 cells (a fixed window: cheaper than adaptive pooling)
-            ph, pw = max(1, oh // 4), max(1, ow // 4)
-            if ph > 1 or pw > 1:
-                layers.append(nn.AvgPool2d((ph, pw)))
-                oh, ow = oh // ph, ow // pw
-            layers.append(nn.Flatten())
-            self.encoder = nn.Sequential(*layers)
-            h = mcfg["hidden"]
-            self.img_fc = nn.Sequential(nn.Linear(c * oh * ow, h), nn.ReLU(inplace=True))
-            self.goal_fc = nn.Sequential(nn.Linear(3, 32), nn.ReLU(inplace=True))
-            self.prev_emb = nn.Embedding(N_ACTIONS + 1, 16)
-            self.core = nn.Sequential(nn.Linear(h + 48, h), nn.ReLU(inplace=True), nn.Linear(h, h), nn.ReLU(inplace=True))
-            self.action_head = nn.Linear(h, N_ACTIONS)
-            self.behavior_head = nn.Linear(h, len(BEHAVIORS))
-
-        def forward(self, image, goal, prev_action):
-            z = torch.cat([self.img_fc(self.encoder(image)), self.goal_fc(goal), self.prev_emb(prev_action)], dim=1)
-            z = self.core(z)
-            return self.action_head(z), self.behavior_head(z)
-
-    return NavPolicy()
-
-
-def class_weights(labels: np.ndarray, n_classes: int) -> np.ndarray:
-    """Inverse-frequency weights N / (K * n_k) over the classes present (0 for absent ones)."""
-    lab = labels[labels >= 0]
-    counts = np.bincount(lab, minlength=n_classes).astype(np.float64)
-    present = counts > 0
-    w = np.zeros(n_classes)
-    w[present] = counts.sum() / (present.sum() * counts[present])
-    return w.astype(np.float32)
-
-
-# ----------------------------------------------------------------------------------------
-# Training
-# ----------------------------------------------------------------------------------------
-
-
 def _set_determinism(threads: int = 0) -> None:
     import torch
 
@@ -504,146 +290,38 @@ def _set_aside(path: Path, why: str) -> None:
     log.warning("%s: %s; set aside as %s, training from scratch", path, why, dest.name)
 
 
-def _run_epoch(model, data, idx, mcfg, aw, bw, device, batch_size, optimizer=None, gen=None):
-    """One pass; returns (loss, acc, balanced acc). Trains when ``optimizer`` is given."""
-    import torch
-    import torch.nn.functional as F
-
-    train = optimizer is not None
-    model.train(train)
-    if train:
-        order = idx[torch.randperm(len(idx), generator=gen).numpy()]
-    else:
-        order = idx
-    tot_loss = 0.0
-    n = 0
-    correct = np.zeros(N_ACTIONS)
-    count = np.zeros(N_ACTIONS)
-    aux = mcfg["aux_weight"]
-    with torch.set_grad_enabled(train):
-        for s in range(0, len(order), batch_size):
-            b = order[s : s + batch_size]
-            x = make_inputs(data, b, mcfg, device)
-            ya = torch.from_numpy(data.action[b]).to(device)
-            yb = torch.from_numpy(data.behavior[b]).to(device)
-            la, lb = model(**x)
-            loss = F.cross_entropy(la, ya, weight=aw)
-            if aux > 0 and bool((yb >= 0).any()):
-                loss = loss + aux * F.cross_entropy(lb, yb, weight=bw, ignore_index=IGNORE)
-            if train:
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-            tot_loss += float(loss.detach()) * len(b)
-            n += len(b)
-            pred = la.argmax(1).cpu().numpy()
-            t = data.action[b]
-            np.add.at(count, t, 1)
-            np.add.at(correct, t, pred == t)
-    if n == 0:
-        return float("nan"), float("nan"), float("nan")
-    acc = correct.sum() / count.sum()
-    present = count > 0
-    bal = float(np.mean(correct[present] / count[present]))
-    return tot_loss / n, float(acc), bal
+METRIC_FIELDS = ("epoch", "train_loss", "train_acc", "train_bal_acc", "val_loss", "val_acc", "val_bal_acc",
+                 "val_false_stop", "val_missed_stop")
 
 
-METRIC_FIELDS = ("epoch", "train_loss", "train_acc", "train_bal_acc", "val_loss", "val_acc", "val_bal_acc")
-
-
-def train_policy(
-    data: FrameArrays,
-    out_dir: str | os.PathLike,
-    mcfg: dict,
-    lcfg: dict,
-    seed: int,
-    *,
-    epochs: int | None = None,
-    init_state: dict | None = None,
-    tag: str = "bc",
-    extra_meta: dict | None = None,
-    stop_after_epoch: int | None = None,
-) -> dict:
-    """Behaviour cloning on ``data``; writes ``last.pt`` after every epoch and returns the final checkpoint dict.
-
-    Resumes from ``out_dir/last.pt`` when its config, seed and dataset hash match. ``init_state``
-    (a model state dict) starts from given weights (DAgger fine-tuning). ``stop_after_epoch``
-    returns early (tests of interruption).
-    """
-    import torch
-
-    mcfg = model_config(mcfg)
-    lcfg = learning_config(lcfg)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _set_determinism(int(lcfg.get("num_threads") or 0))
-    device = pick_device(str(lcfg["device"]))
-    epochs = int(epochs if epochs is not None else lcfg["epochs"])
-    bs = int(lcfg["batch_size"])
-    dhash = data.content_hash()
-    tr, va = split_by_path(data, float(lcfg["val_fraction"]), seed)
-    if len(tr) == 0:
-        raise LearningError("no training frames after the validation split; lower learning.val_fraction")
-    aw_np = class_weights(data.action[tr], N_ACTIONS)
-    bw_np = class_weights(data.behavior[tr], len(BEHAVIORS))
-    aw = torch.from_numpy(aw_np).to(device)
-    bw = torch.from_numpy(bw_np).to(device)
-
-    img = data.depth if data.depth is not None else data.rgb
-    mcfg = dict(mcfg, input_hw=[int(img.shape[1]), int(img.shape[2])])
-    torch.manual_seed(derive_seed(seed, "init", tag))
-    model = build_model(mcfg).to(device)
-    if init_state is not None:
-        model.load_state_dict(init_state)
-    opt = torch.optim.Adam(model.parameters(), lr=float(lcfg["lr"]), weight_decay=float(lcfg["weight_decay"]))
-    ident = {
-        "model_config": mcfg,
-        "train_config": {k: lcfg[k] for k in ("val_fraction", "batch_size", "lr", "weight_decay")} | {"epochs": epochs},
-        "seed": int(seed),
-        "dataset_hash": dhash,
-        "tag": tag,
-        "init_hash": _state_hash(init_state) if init_state is not None else None,
-    }
-    history: list[dict] = []
-    start = 0
-    last = out_dir / "last.pt"
-    if last.is_file():
-        try:
-            ck = load_checkpoint(last, map_location=device, required=RESUME_KEYS)
-        except CheckpointError as e:  # another format or version: it would block every rerun
-            _set_aside(last, str(e).split(": ", 1)[-1].split(";")[0])
-            ck = None
-        if ck is not None and ck.get("ident") == _jsonable(ident):
-            fresh_model = {k: v.detach().clone() for k, v in model.state_dict().items()}
-            fresh_opt = opt.state_dict()
-            try:
-                model.load_state_dict(ck["model_state"])
-                opt.load_state_dict(ck["optimizer_state"])
-                history = list(ck["metrics"])
-                start = int(ck["epoch"]) + 1
-                log.info("resuming from %s after epoch %d", last, start - 1)
-            except (RuntimeError, ValueError, TypeError, KeyError) as e:
-                model.load_state_dict(fresh_model)
-                opt.load_state_dict(fresh_opt)
-                history, start = [], 0
-                _set_aside(last, f"its state does not fit this model ({type(e).__name__}: {str(e)[:200]})")
-        elif ck is not None:
-            log.info("%s belongs to another config/dataset; training from scratch", last)
-    for epoch in range(start, epochs):
-        torch.manual_seed(derive_seed(seed, "train", tag, epoch))
-        gen = torch.Generator().manual_seed(derive_seed(seed, "shuffle", tag, epoch))
-        tl, ta, tb = _run_epoch(model, data, tr, mcfg, aw, bw, device, bs, opt, gen)
-        vl, vacc, vb = _run_epoch(model, data, va, mcfg, aw, bw, device, bs) if len(va) else (float("nan"),) * 3
-        row = dict(zip(METRIC_FIELDS, (epoch, tl, ta, tb, vl, vacc, vb)))
-        history.append(row)
-        log.info("%s epoch %d: train loss %.4f acc %.3f | val loss %.4f acc %.3f bal %.3f", tag, epoch, tl, ta, vl, vacc, vb)
-        ck = _checkpoint_dict(model, opt, ident, epoch, history, aw_np, len(tr), len(va), extra_meta)
-        _save_torch_atomic(ck, last)
-        if stop_after_epoch is not None and epoch >= stop_after_epoch:
-            return ck
-    if start >= epochs:  # nothing left to do: the loaded state is final
-        ck = _checkpoint_dict(model, opt, ident, epochs - 1, history, aw_np, len(tr), len(va), extra_meta)
-    return ck
+def resume_from(last: Path, ident: dict, model, opt, device) -> tuple[list[dict], int]:
+    """(history, first epoch to run) from ``last`` (``last.pt``) when its identity matches
+    ``ident``; an unreadable file, another format or a state that does not fit the model is set
+    aside as ``last.pt.unusable`` with a warning (it would block every rerun) and training
+    starts from scratch; another config or dataset simply starts again."""
+    if not last.is_file():
+        return [], 0
+    try:
+        ck = load_checkpoint(last, map_location=device, required=RESUME_KEYS)
+    except CheckpointError as e:  # another format or version
+        _set_aside(last, str(e).split(": ", 1)[-1].split(";")[0])
+        return [], 0
+    if ck.get("ident") != _jsonable(ident):
+        log.info("%s belongs to another config/dataset; training from scratch", last)
+        return [], 0
+    fresh_model = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    fresh_opt = opt.state_dict()
+    try:
+        model.load_state_dict(ck["model_state"])
+        opt.load_state_dict(ck["optimizer_state"])
+    except (RuntimeError, ValueError, TypeError, KeyError) as e:
+        model.load_state_dict(fresh_model)
+        opt.load_state_dict(fresh_opt)
+        _set_aside(last, f"its state does not fit this model ({type(e).__name__}: {str(e)[:200]})")
+        return [], 0
+    start = int(ck["epoch"]) + 1
+    log.info("resuming from %s after epoch %d", last, start - 1)
+    return list(ck["metrics"]), start
 
 
 def _jsonable(o):
@@ -742,95 +420,3 @@ def draw_curve(history: list[dict], width: int = 640, height: int = 360) -> np.n
     cv2.putText(img, f"{int(x1)}", (width - R - 10, height - B + 15), f, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, "solid: train  thin: val", (L + 5, T + 15), f, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
     return img
-
-
-# ----------------------------------------------------------------------------------------
-# Inference
-# ----------------------------------------------------------------------------------------
-
-
-class LearnedPolicy:
-    """A trained network as a closed-loop policy (greedy argmax over action logits)."""
-
-    needs_obs = True
-
-    def __init__(self, ck: dict, device: str = "auto"):
-        import torch
-
-        self.mcfg = model_config(ck["model_config"])
-        self.device = pick_device(device)
-        self.model = build_model(self.mcfg).to(self.device)
-        self.model.load_state_dict(ck["model_state"])
-        self.model.eval()
-        self.modalities = tuple(self.mcfg["modalities"])
-        self._torch = torch
-
-    @staticmethod
-    def from_checkpoint(path, device: str = "auto") -> "LearnedPolicy":
-        return LearnedPolicy(load_checkpoint(path), device)
-
-    def logits(self, data: FrameArrays, idx=None) -> np.ndarray:
-        idx = np.arange(len(data)) if idx is None else np.asarray(idx)
-        out = []
-        with self._torch.no_grad():
-            for s in range(0, len(idx), 512):
-                x = make_inputs(data, idx[s : s + 512], self.mcfg, self.device)
-                la, _ = self.model(**x)
-                out.append(la.cpu().numpy())
-        return np.concatenate(out) if out else np.zeros((0, N_ACTIONS), np.float32)
-
-    def act_batch(self, goal_rho_phi, prev_action, depth_mm=None, rgb=None) -> np.ndarray:
-        return self.logits_batch(goal_rho_phi, prev_action, depth_mm, rgb).argmax(1).astype(np.int64)
-
-    def logits_batch(self, goal_rho_phi, prev_action, depth_mm=None, rgb=None) -> np.ndarray:
-        """Action logits for (rho, phi) goals, previous actions and encoded images (uint16 mm / uint8)."""
-        n = len(prev_action)
-        fa = FrameArrays(
-            goal=np.asarray(goal_rho_phi, np.float64).reshape(n, 2),
-            prev_action=np.asarray(prev_action, np.int64),
-            action=np.zeros(n, np.int64),
-            behavior=np.zeros(n, np.int64),
-            path_key=np.zeros(n, object),
-            area=np.zeros(n, object),
-            depth=depth_mm,
-            rgb=rgb,
-        )
-        return self.logits(fa)
-
-
-# ----------------------------------------------------------------------------------------
-# Stage entry point
-# ----------------------------------------------------------------------------------------
-
-
-def train_stage(
-    frames: Sequence[str | os.PathLike],
-    checkpoint_path: str | os.PathLike,
-    model_cfg: dict,
-    learning_cfg: dict,
-    seed: int,
-    dataset: str = "",
-    model_name: str = "",
-    stop_after_epoch: int | None = None,
-) -> dict:
-    """The ``train`` rule: behaviour cloning on the frames of the training areas.
-
-    Frames whose area is not in ``learning.train_areas`` are rejected (the test area must
-    stay unseen).
-    """
-    mcfg = model_config(model_cfg, f"models.{model_name or '<name>'}")
-    lcfg = learning_config(learning_cfg)
-    checkpoint_path = Path(checkpoint_path)
-    data = load_frames(frames, mcfg["modalities"])
-    leak = sorted(set(data.area) & set(lcfg["test_areas"]))
-    if leak:
-        raise LearningError(
-            f"training frames include test areas {leak} (learning.test_areas); the train rule must only get "
-            f"frames of learning.train_areas = {lcfg['train_areas']}"
-        )
-    meta = {"dataset": dataset, "model": model_name, "areas": sorted(set(data.area)), "n_frames": len(data), "variant": "bc"}
-    ck = train_policy(data, checkpoint_path.parent, mcfg, lcfg, seed, tag="bc", extra_meta=meta, stop_after_epoch=stop_after_epoch)
-    if stop_after_epoch is not None and ck["epoch"] < lcfg["epochs"] - 1:
-        return ck
-    finish_outputs(ck, checkpoint_path.parent, checkpoint_path)
-    return ck

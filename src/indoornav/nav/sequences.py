@@ -254,10 +254,6 @@ def run_epoch(model, seqs: Sequences, episodes, mcfg: dict, lcfg: dict, aw, devi
     }
 
 
-METRIC_FIELDS = ("epoch", "train_loss", "train_acc", "train_bal_acc", "val_loss", "val_acc", "val_bal_acc",
-                 "val_false_stop", "val_missed_stop")
-
-
 def train_sequences(seqs: Sequences, out_dir: str | os.PathLike, mcfg: dict, lcfg: dict, seed: int, *,
                     epochs: int | None = None, init_state: dict | None = None, tag: str = "bc",
                     extra_meta: dict | None = None, stop_after_epoch: int | None = None) -> dict:
@@ -295,23 +291,8 @@ def train_sequences(seqs: Sequences, out_dir: str | os.PathLike, mcfg: dict, lcf
         "seed": int(seed), "dataset_hash": seqs.content_hash(), "tag": tag,
         "init_hash": L._state_hash(init_state) if init_state is not None else None,
     }
-    history: list[dict] = []
-    start = 0
+    history, start = L.resume_from(out_dir / "last.pt", ident, model, opt, device)
     last = out_dir / "last.pt"
-    if last.is_file():
-        try:
-            ck = L.load_checkpoint(last, map_location=device)
-        except Exception as e:  # noqa: BLE001 - any unreadable file: start again
-            log.warning("%s: unreadable (%s); training from scratch", last, e)
-            ck = None
-        if isinstance(ck, dict) and ck.get("ident") == L._jsonable(ident):
-            model.load_state_dict(ck["model_state"])
-            opt.load_state_dict(ck["optimizer_state"])
-            history = list(ck["metrics"])
-            start = int(ck["epoch"]) + 1
-            log.info("resuming from %s after epoch %d", last, start - 1)
-        elif ck is not None:
-            log.info("%s belongs to another config/dataset; training from scratch", last)
     ck = None
     for epoch in range(start, epochs):
         torch.manual_seed(derive_seed(seed, "train", tag, epoch))
