@@ -116,8 +116,9 @@ def test_is_valid_vectorised_and_motion(cdr):
     assert not cm.is_valid(3.0, 0.6)
 
 
-def _dijkstra16(valid: np.ndarray, src: tuple[int, int]) -> np.ndarray:
-    """Independent reference: heap Dijkstra on the 16-neighbour grid (no corner cutting)."""
+def _dijkstra16(valid: np.ndarray, src: tuple[int, int], cost: np.ndarray | None = None) -> np.ndarray:
+    """Independent reference: heap Dijkstra on the 16-neighbour grid (no corner cutting); a move
+    costs its length times the mean cost factor of its two cells."""
     h, w = valid.shape
     moves = []
     for dr in range(-2, 3):
@@ -150,7 +151,8 @@ def _dijkstra16(valid: np.ndarray, src: tuple[int, int]) -> np.ndarray:
                 continue
             if any(not valid[r + a, c + b] for a, b in crossed(dr, dc)):
                 continue
-            nd = d + math.hypot(dr, dc)
+            f = 1.0 if cost is None else 0.5 * (cost[r, c] + cost[rr, cc])
+            nd = d + math.hypot(dr, dc) * f
             if nd < D[rr, cc]:
                 D[rr, cc] = nd
                 heapq.heappush(pq, (nd, (rr, cc)))
@@ -170,6 +172,28 @@ def test_geodesic_field_equals_reference_dijkstra():
         assert np.array_equal(np.isfinite(f), np.isfinite(ref))
         fin = np.isfinite(ref)
         assert np.abs(f[fin] - ref[fin]).max() < 1e-5
+
+
+def test_weighted_field_and_cropped_field_equal_reference():
+    """The expert's clearance-weighted field (cached per cost key) and a field stopped at
+    max_distance, against the independent Dijkstra."""
+    rng = np.random.default_rng(12)
+    free = rng.random((36, 44)) > 0.25
+    plan = FloorPlan(free=free, resolution=0.05, origin=(0.0, 0.0))
+    cm = ClearanceMap.from_floorplan(plan, 0.0, 0.0)
+    cost = 1.0 + rng.random(free.shape) * 3.0
+    rr, cc = np.nonzero(cm.valid)
+    src = (int(rr[len(rr) // 3]), int(cc[len(rr) // 3]))
+    goal = plan.pixel_to_world(*src)
+    ref = _dijkstra16(cm.valid, src, cost) * 0.05
+    for _ in range(2):  # built, then from the cache
+        f = geodesic_distance_field(cm, goal, cost=cost, cost_key="test")
+        fin = np.isfinite(ref)
+        assert np.array_equal(np.isfinite(f), fin) and np.abs(f[fin] - ref[fin]).max() < 1e-9
+    plain = _dijkstra16(cm.valid, src) * 0.05
+    f = geodesic_distance_field(cm, goal, max_distance=0.4)
+    near = plain <= 0.4
+    assert np.abs(f[near] - plain[near]).max() < 1e-9 and not np.isfinite(f[plain > 0.4 + 1e-9]).any()
 
 
 def test_geodesic_open_space_close_to_euclidean():
