@@ -675,7 +675,7 @@ def shortest_route(cmap: ClearanceMap, start_xy, goal_xy) -> tuple[float, np.nda
     while True:
         m = int(math.ceil(margin))
         box = (max(0, min(sr, gr) - m), min(h, max(sr, gr) + m + 1), max(0, min(sc, gc) - m), min(w, max(sc, gc) + m + 1))
-        if (box[1] - box[0]) * (box[3] - box[2]) > 0.4 * h * w:
+        if (box[1] - box[0]) * (box[3] - box[2]) > 0.75 * h * w:
             box = (0, h, 0, w)  # most of the map: search it once rather than box after box
         whole = box == (0, h, 0, w)
         g = _graph(cmap, box=box) if not whole else _graph(cmap)
