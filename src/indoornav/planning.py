@@ -649,6 +649,21 @@ def _route_points(cmap: ClearanceMap, g: _Graph, pred: np.ndarray, src_xy, dst_n
     return pts
 
 
+def _exit_cells(box: tuple[int, int, int, int], h: int, w: int, r: int, c: int) -> float:
+    """Cells from (r, c) to the nearest side of ``box`` that is not the map's edge (a lower
+    bound on the length of any path from there that leaves the box)."""
+    sides = []
+    if box[0] > 0:
+        sides.append(r - box[0])
+    if box[1] < h:
+        sides.append(box[1] - 1 - r)
+    if box[2] > 0:
+        sides.append(c - box[2])
+    if box[3] < w:
+        sides.append(box[3] - 1 - c)
+    return float(min(sides)) if sides else math.inf
+
+
 def shortest_route(cmap: ClearanceMap, start_xy, goal_xy) -> tuple[float, np.ndarray]:
     """(geodesic metres, route) from start to goal: the shortest 16-connected path of valid cell
     centres as a world polyline starting at ``start_xy`` and ending at ``goal_xy`` (an empty
@@ -682,21 +697,7 @@ def shortest_route(cmap: ClearanceMap, start_xy, goal_xy) -> tuple[float, np.nda
         d, pred = _dijkstra(g, g.node_of(sr, sc), predecessors=True)
         dn = g.node_of(gr, gc)
         dist = float(d[dn])
-        if not whole:
-            # cells to the nearest box side that is not the map's edge, from each point
-            def exit_dist(r, c):
-                sides = []
-                if box[0] > 0:
-                    sides.append(r - box[0])
-                if box[1] < h:
-                    sides.append(box[1] - 1 - r)
-                if box[2] > 0:
-                    sides.append(c - box[2])
-                if box[3] < w:
-                    sides.append(box[3] - 1 - c)
-                return min(sides) if sides else math.inf
-
-            bound = exit_dist(sr, sc) + exit_dist(gr, gc)
+        bound = math.inf if whole else _exit_cells(box, h, w, sr, sc) + _exit_cells(box, h, w, gr, gc)
         if whole or (np.isfinite(dist) and dist <= bound):
             if not np.isfinite(dist):
                 return math.inf, empty
