@@ -26,6 +26,7 @@ from indoornav.evaluation import (
     two_room_plan,
 )
 from indoornav.floorplan import FloorPlan
+from indoornav.nav.policies import CollisionMemory, Policy
 
 BACKENDS = [pytest.param(True, id="planning"), pytest.param(False, id="grid")]
 
@@ -164,24 +165,35 @@ def test_expert_succeeds_on_synthetic_area():
     assert sum(r["collisions"] for r in ro.records) == 0
 
 
-class _AlwaysForward:
-    """A stand-in network: prefers FORWARD, then TURN_LEFT (logits), never STOP."""
+class _AlwaysForward(Policy):
+    """A stand-in network: prefers FORWARD, then TURN_LEFT (logits), never STOP; decoded with the
+    networks' collision memory (indoornav.nav.policies.CollisionMemory) when ``aware``."""
 
-    modalities = ()
+    def __init__(self, name, aware):
+        self.name, self.aware = name, aware
 
-    def logits_batch(self, goal, prev_action, depth=None, rgb=None):
-        return np.tile(np.array([-9.0, 2.0, 1.0, 0.0], np.float32), (len(prev_action), 1))
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        self.memory = CollisionMemory(len(episodes), world.space.turn_angle)
+
+    def act(self, idx, poses, prev_action, obs):
+        logits = np.array([-9.0, 2.0, 1.0, 0.0])
+        out = []
+        for k, i in enumerate(idx):
+            self.memory.observe(int(i), poses[k])
+            a = self.memory.decode(int(i), poses[k], F, logits) if self.aware else F
+            self.memory.remember(int(i), poses[k], a)
+            out.append(a)
+        return np.array(out, np.int64)
 
 
 def test_collision_aware_decoding_turns_away_from_a_blocked_heading():
-    from indoornav.evaluation import NetworkPolicy
-
     plan = corridor_plan()
     world = World(plan, 0.18, ActionSpace(), 0.2)
     # facing the side wall (+y) from the corridor centre line: forward is blocked after one step
     ep = Episode(0, 5.025, 0.825, math.pi / 2, 9.0, 0.825, world.geodesic(5.025, 0.825, 9.0, 0.825))
-    plain = simulate(world, [ep], NetworkPolicy(_AlwaysForward(), "plain", avoid_collisions=False), 0, max_steps=40).records[0]
-    aware = simulate(world, [ep], NetworkPolicy(_AlwaysForward(), "aware"), 0, max_steps=40).records[0]
+    plain = simulate(world, [ep], _AlwaysForward("plain", False), 0, max_steps=40).records[0]
+    aware = simulate(world, [ep], _AlwaysForward("aware", True), 0, max_steps=40).records[0]
     assert plain["collisions"] == 39 and plain["path_length"] == pytest.approx(0.25)
     # aware: blocked once per heading it tries (90..150 deg), then turns on until forward is free
     assert aware["collisions"] <= 15 and aware["path_length"] >= 1.0

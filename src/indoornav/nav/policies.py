@@ -11,11 +11,12 @@ Habitat agents get GPS+compass), or by the network's STOP logit (``stop="learned
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
-from ..actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, wrap_angle
+from ..actions import MOVE_FORWARD, N_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT, wrap_angle
+from ..artifacts import derive_seed
 from .mapping import EgoMap, MapSpec
 
 
@@ -234,3 +235,90 @@ class MappingAgent(Policy):
             out[k] = a
         return out
 
+
+# ----------------------------------------------------------------------------------------
+# Baselines
+# ----------------------------------------------------------------------------------------
+
+
+class ExpertPolicyAdapter(Policy):
+    name = "expert"
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        self.experts = [world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in self.episodes]
+
+    def act(self, idx, poses, prev_action, obs):
+        return np.array([self.experts[i].act(float(p[0]), float(p[1]), float(p[2])) for i, p in zip(idx, poses)], np.int64)
+
+
+class RandomPolicy(Policy):
+    """Uniform over the four actions (STOP included), seeded per area."""
+
+    name = "random"
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        self.rng = np.random.default_rng(derive_seed(seed, "random_policy"))
+
+    def act(self, idx, poses, prev_action, obs):
+        return self.rng.integers(0, N_ACTIONS, size=len(idx)).astype(np.int64)
+
+
+class ForwardOnlyPolicy(Policy):
+    """Always MOVE_FORWARD (never calls STOP; Habitat's blind baseline)."""
+
+    name = "forward_only"
+
+    def act(self, idx, poses, prev_action, obs):
+        return np.full(len(idx), MOVE_FORWARD, np.int64)
+
+
+class GoalFollowerPolicy(Policy):
+    """Blind: turn toward the point goal, go forward, STOP within the success distance (no map)."""
+
+    name = "goal_follower"
+
+    def act(self, idx, poses, prev_action, obs):
+        out = np.empty(len(idx), np.int64)
+        half = 0.5 * self.world.space.turn_angle
+        for k, (i, p) in enumerate(zip(idx, poses)):
+            e = self.episodes[i]
+            d = math.hypot(e.goal_x - p[0], e.goal_y - p[1])
+            err = float(wrap_angle(math.atan2(e.goal_y - p[1], e.goal_x - p[0]) - p[2]))
+            if d <= 0.75 * self.world.success_distance:
+                out[k] = STOP
+            elif abs(err) > half:
+                out[k] = TURN_LEFT if err > 0 else TURN_RIGHT
+            else:
+                out[k] = MOVE_FORWARD
+        return out
+
+
+class ScriptedPolicy(Policy):
+    """Plays fixed action lists (one per episode); STOP after the list ends. For tests."""
+
+    name = "scripted"
+
+    def __init__(self, scripts: Sequence[Sequence[int]]):
+        self.scripts = [list(s) for s in scripts]
+
+    def reset(self, world, episodes, seed):
+        super().reset(world, episodes, seed)
+        self.t = np.zeros(len(self.episodes), np.int64)
+
+    def act(self, idx, poses, prev_action, obs):
+        out = []
+        for i in idx:
+            s = self.scripts[i]
+            out.append(s[self.t[i]] if self.t[i] < len(s) else STOP)
+            self.t[i] += 1
+        return np.array(out, np.int64)
+
+
+BASELINES: dict[str, Callable[[], Policy]] = {
+    "expert": ExpertPolicyAdapter,
+    "random": RandomPolicy,
+    "forward_only": ForwardOnlyPolicy,
+    "goal_follower": GoalFollowerPolicy,
+}
