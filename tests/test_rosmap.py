@@ -193,3 +193,24 @@ def test_convert_ros_map_runs_the_floorplan_builder(tmp_path):
     # Walls are zero-thickness quads on cell edges, so the rebuilt plan loses about one cell
     # ring along each wall; the rest must agree.
     assert floorplan_agreement(plan, rebuilt)["iou"] >= 0.88
+
+
+def test_georeferenced_map_is_recentred(tmp_path):
+    """A map whose origin is at UTM-like coordinates: the plan, the extruded mesh and the
+    points are in a local frame (world = local + world_origin), the cells unchanged."""
+    from indoornav.floorplan import FloorPlanParams, build_floorplan
+    from indoornav.scenes.stanford2d3ds import floorplan_agreement
+
+    local = room_map()
+    far = FloorPlan(free=local.free, resolution=0.05, origin=(500002.0, 4999999.0))
+    write_ros_map(far, tmp_path / "map.yaml")
+    convert_ros_map(tmp_path / "map.yaml", tmp_path / "scene", tmp_path / "fp", wall_height=2.0, points_density=3000)
+    exact = FloorPlan.load(tmp_path / "fp")
+    np.testing.assert_array_equal(exact.free, local.free)
+    assert exact.meta["world_origin"] == [500000.0, 5000000.0, 0.0]
+    assert exact.origin == pytest.approx((2.0, -1.0))
+    mesh = load_mesh(tmp_path / "scene" / "mesh.ply", tmp_path / "scene" / "mesh_labels.parquet")
+    assert np.abs(mesh.vertices[:, :2]).max() < 10
+    rebuilt = build_floorplan(tmp_path / "scene" / "points.parquet", None, FloorPlanParams())
+    assert rebuilt.meta["world_origin"] == [500000.0, 5000000.0, 0.0]
+    assert floorplan_agreement(local, rebuilt)["iou"] >= 0.88

@@ -339,7 +339,16 @@ def convert_ros_map(
     from ..artifacts import derive_seed
     from .stanford2d3ds import sample_mesh_points, write_points
 
+    from .frame import choose_origin, is_zero
+
     plan = load_ros_map(yaml_path)
+    # A georeferenced map (origin at UTM-like 5e6 m): plan, mesh and points in a local frame,
+    # world = local + world_origin (float32 mesh vertices would keep 0.5 m steps there).
+    x0, x1, y0, y1 = plan.extent()
+    origin = choose_origin([x0, y0, 0.0], [x1, y1, 0.0])
+    plan.meta["world_origin"] = list(origin)
+    if not is_zero(origin):
+        plan.origin = (round(plan.origin[0] - origin[0], 9), round(plan.origin[1] - origin[1], 9))
     scene_dir = Path(scene_dir)
     mesh = extrude_map_mesh(plan, wall_height=wall_height)
     save_mesh(mesh, scene_dir / "mesh.ply", scene_dir / "mesh_labels.parquet")
@@ -348,7 +357,8 @@ def convert_ros_map(
     if points_density:
         s = derive_seed(seed, Path(yaml_path).stem, "rosmap_points")
         pts = sample_mesh_points(mesh, points_density, s, where="scenes.per_area.<area>.density")
-        write_points(pts, scene_dir / "points.parquet", seed=s, extra={"source": Path(yaml_path).name})
+        write_points(pts, scene_dir / "points.parquet", seed=s,
+                     extra={"source": Path(yaml_path).name, "world_origin": list(origin)})
         out["n_points"] = int(pts.num_rows)
     if floorplan_dir is not None:
         plan.save(floorplan_dir)
