@@ -15,8 +15,9 @@ post-processing, the expert rollout) with the default trajectory parameters; the
 sampling (its geodesic fields and the map's graph) is counted too. Printed per family and
 variant: planned % and ok % (of the pairs, all reachable), median and worst planned length / geodesic of
 the ok paths, the minimum exact continuous clearance along every ok path (sampled every
-res / 4; required: radius + margin), paths per second per core (pairs / CPU seconds of
-sampling + planning + rollout; one thread) and the other statuses. "planned %": pairs with a
+half check step: res / 4 up to 5 cm cells; required: radius + margin), paths per second per
+core (pairs / CPU seconds of sampling + planning + rollout; one thread) and the other
+statuses. "planned %": pairs with a
 path within replan_ratio x the geodesic (ok, or rollout_failed: the expert's controller could
 not follow it); "ok %": demonstrations (the path and its rollout).
 """
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
                         if rec.status == "ok":
                             a["ok"] += 1
                             a["ratio"].append(ratio)
-                            d = densify(rec.path, 0.25 * cm.resolution)
+                            d = densify(rec.path, 0.5 * cm.check_step)
                             a["clr"].append(float(cm.clearance_exact(d[:, 0], d[:, 1]).min()))
                         if a["worst"] is None or ratio > a["worst"][0]:
                             a["worst"] = (ratio, name, e.start, e.goal, e.geodesic_m, rec.status)

@@ -97,8 +97,9 @@ def test_clearance_matches_brute_force():
     assert np.allclose(cm.clearance, ref, atol=1e-3)
     sq = _ref_square_clearance(free, 0.1)
     assert np.allclose(cm.cell_clearance, sq, atol=1e-5)
-    # valid: the whole cell keeps radius + margin + a quarter cell
-    assert np.array_equal(cm.valid, sq >= 0.2 + 0.025 - 1e-9)
+    # valid: the whole cell keeps radius + margin + half the check step (min(res / 2, 2.5 cm))
+    assert cm.check_step == pytest.approx(0.025)
+    assert np.array_equal(cm.valid, sq >= 0.2 + 0.0125 - 1e-9)
 
 
 def test_is_valid_vectorised_and_motion(cdr):
@@ -205,7 +206,7 @@ def test_geodesic_open_space_close_to_euclidean():
     rows, cols = np.mgrid[0:60, 0:80]
     x, y = plan.pixel_to_world(rows, cols)
     e = np.hypot(x - g[0], y - g[1])
-    # a robot of radius 0 still keeps a quarter cell: the cells touching the map's edge are out
+    # a robot of radius 0 still keeps half a check step: the cells touching the map's edge are out
     inner = np.zeros_like(free)
     inner[1:-1, 1:-1] = True
     assert np.array_equal(cm.valid, inner) and np.array_equal(np.isfinite(f), inner)
@@ -368,8 +369,8 @@ def test_clearance_exact_matches_brute_force():
     assert np.all(got <= ref + 1e-9)  # never an overestimate
     near = ref < 0.6  # within a few cells of a wall the 16 nearest centres decide it: exact
     assert np.abs(got[near] - ref[near]).max() < 1e-9
-    # every point of a valid cell keeps radius + margin (+ a quarter cell)
-    assert got[cm.is_valid(x, y)].min() >= cm.required_clearance + 0.025 - 1e-9
+    # every point of a valid cell keeps radius + margin (+ half the check step)
+    assert got[cm.is_valid(x, y)].min() >= cm.required_clearance + 0.5 * cm.check_step - 1e-9
 
 
 @pytest.mark.parametrize("res", [0.05, 0.1, 0.125, 0.2])

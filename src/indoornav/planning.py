@@ -7,11 +7,12 @@ of free space around its centre. Validity is *continuous* and holds at every res
   ``res x res`` square; everything outside the raster counts as busy):
   :meth:`ClearanceMap.clearance_exact`;
 * a cell is *valid* when the distance from its whole square to the nearest busy square is
-  ``>= required + res / 4`` (an exact distance transform of the busy cells dilated by one
-  cell), so every point of a valid cell has exact clearance ``>= required + res / 4``;
+  ``>= required + step / 2`` (an exact distance transform of the busy cells dilated by one
+  cell), so every point of a valid cell has exact clearance ``>= required + step / 2``; the
+  check step is ``step = min(res / 2, 2.5 cm)`` (``ClearanceMap.check_step``);
 * a point is valid when its cell is; a segment (``motion_valid``, ``path_valid``, OMPL's
-  motion checks) when points every ``<= res / 2`` along it are: every point of the segment
-  is then within ``res / 4`` of a checked point, so its exact clearance is ``>= required``.
+  motion checks) when points every ``<= step`` along it are: every point of the segment is
+  then within ``step / 2`` of a checked point, so its exact clearance is ``>= required``.
 
 The valid cells are the *inflated* free space: obstacles thickened by the robot radius plus
 the margin, as the paper thickens the walls (section 6). Cells marked unknown (a ROS map's
@@ -81,6 +82,11 @@ class PlanningError(ValueError):
 # ----------------------------------------------------------------------------------------
 
 _SQRT_HALF = math.sqrt(0.5)
+_MAX_CHECK_STEP = 0.025  # m
+
+
+def _check_step(res: float) -> float:
+    return min(0.5 * float(res), _MAX_CHECK_STEP)
 _KNN = 16  # nearest busy-cell centres examined per point by clearance_exact
 
 
@@ -92,7 +98,7 @@ class ClearanceMap:
     robot_radius: float
     margin: float
     clearance: np.ndarray  # (H, W) float64 m: cell centre to the nearest busy cell centre, minus res / 2
-    valid: np.ndarray  # (H, W) bool: cell_clearance >= required + res / 4
+    valid: np.ndarray  # (H, W) bool: cell_clearance >= required + check_step / 2
     cell_clearance: np.ndarray | None = None  # (H, W) float64 m: exact distance of the cell's square to busy
     unknown: np.ndarray | None = None  # (H, W) bool: unknown cells (busy for the robot)
     _components: np.ndarray | None = field(default=None, repr=False)
@@ -133,7 +139,7 @@ class ClearanceMap:
         cell_clearance = sq.astype(np.float64) * res
         cell_clearance[~free] = 0.0
         # cv2 works in float32: allow its rounding (~1e-7 m) at the threshold
-        valid = cell_clearance >= float(robot_radius) + float(margin) + 0.25 * res - 1e-6
+        valid = cell_clearance >= float(robot_radius) + float(margin) + 0.5 * _check_step(res) - 1e-6
         return ClearanceMap(plan=plan, robot_radius=float(robot_radius), margin=float(margin),
                             clearance=clearance, valid=valid, cell_clearance=cell_clearance, unknown=unknown)
 
@@ -148,8 +154,9 @@ class ClearanceMap:
 
     @property
     def check_step(self) -> float:
-        """Spacing of the points checked along a segment (res / 2, see the module doc)."""
-        return 0.5 * float(self.plan.resolution)
+        """Spacing of the points checked along a segment: res / 2, at most 2.5 cm (a coarse map
+        then loses only 1.25 cm of free space to the check, see the module doc)."""
+        return _check_step(float(self.plan.resolution))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -381,7 +388,7 @@ class ClearanceMap:
             pad[1:-1, 1:-1] = free
             dil = cv2.dilate((pad == 0).astype(np.uint8), np.ones((3, 3), np.uint8))
             sq = cv2.distanceTransform((dil == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-            ok = sq.astype(np.float64) * self.resolution >= self.required_clearance + 0.25 * self.resolution - 1e-6
+            ok = sq.astype(np.float64) * self.resolution >= self.required_clearance + 0.5 * self.check_step - 1e-6
             self._field_cache["valid_unknown_free"] = ok & free
         return self._field_cache["valid_unknown_free"]
 
@@ -428,7 +435,7 @@ class ClearanceMap:
         else:
             cc = self.cell_clearance[row, col] if self.cell_clearance is not None else self.clearance[row, col]
             why = (f"is too close to an obstacle (clearance of its cell {cc:.3f} m < robot radius "
-                   f"{self.robot_radius} + margin {self.margin} m + a quarter cell {0.25 * self.resolution:.4f} m)")
+                   f"{self.robot_radius} + margin {self.margin} m + half the check step {0.5 * self.check_step:.4f} m)")
         nx, ny, nr, nc, d = self.nearest_valid(x, y)
         return (f"{what} ({x:.3f}, {y:.3f}) m = pixel (row {row}, col {col}) {why}; the nearest valid "
                 f"point is ({nx:.3f}, {ny:.3f}) m = pixel (row {nr}, col {nc}), {d:.3f} m away")
@@ -1191,9 +1198,9 @@ def elastic_band(cmap: ClearanceMap, points: np.ndarray, preferred: float, weigh
         return p if cmap.path_valid(p) else None
     max_move = 0.25 * spacing
     # a segment of length L is valid when one end's cell is >= this + L from the busy cells:
-    # every point within L of it lies in a cell at least required + res / 4 away (a cell's
+    # every point within L of it lies in a cell at least required + step / 2 away (a cell's
     # points are within res * sqrt(2) of each other)
-    safe_base = cmap.required_clearance + 0.25 * cmap.resolution + math.sqrt(2.0) * cmap.resolution + 1e-9
+    safe_base = cmap.required_clearance + 0.5 * cmap.check_step + math.sqrt(2.0) * cmap.resolution + 1e-9
     grid = None
     if cmap.valid.size > _WHOLE_GRAPH_CELLS:  # a large map: the gradients of the band's reach only
         h, w = cmap.shape

@@ -514,8 +514,8 @@ def records_to_tables(records: list[PathRecord], cmap: ClearanceMap, params: Tra
             dense["idx"].append(np.arange(m, dtype=np.int32))
             for c in ("x", "y", "yaw", "s"):
                 dense[c].append(dp[c])
-            # exact continuous clearance, sampled every res / 4 along the planned path
-            fine = densify(rec.path, 0.25 * cmap.resolution)
+            # exact continuous clearance, sampled every half check step (res / 4 up to 5 cm cells)
+            fine = densify(rec.path, 0.5 * cmap.check_step)
             clr = cmap.clearance_exact(fine[:, 0], fine[:, 1])
             med, mn = float(np.median(clr)), float(clr.min())
         paths["path_id"].append(rec.path_id)
