@@ -63,7 +63,10 @@ def test_container_bytes_do_not_depend_on_threads_and_failures_leave_nothing(tmp
     arrs = _arrays(50, seed=1)
     _write(tmp_path / "a.zarr.zip", arrs, 8, 7, threads=1)
     _write(tmp_path / "b.zarr.zip", arrs, 8, 13, threads=3)
+    _write(tmp_path / "c.zarr.zip", arrs, 8, 50, threads=0)  # compressed in the caller's thread
     assert sha256_file(tmp_path / "a.zarr.zip") == sha256_file(tmp_path / "b.zarr.zip")
+    assert sha256_file(tmp_path / "a.zarr.zip") == sha256_file(tmp_path / "c.zarr.zip")
+    (tmp_path / "c.zarr.zip").unlink()
     specs = modality_specs(["rgb", "depth"], 6, 5)
     # a wrong dtype is refused with the array named; the with-block leaves no file behind
     with pytest.raises(ContainerError, match=r"depth frames of shape \(6, 5\) int32; expected \(6, 5\) uint16"):

@@ -789,7 +789,8 @@ def render_shard(
     specs = modality_specs(dataset.modalities, cam.height, cam.width)
     per = max(1, int(SHARD_BATCH_RAYS) // (cam.width * cam.height))
     prog = _Progress(n, log, label)
-    with ShardWriter(out_dir / container_name, specs, n, threads=writer_threads or 1, attributes=meta) as writer:
+    threads = 1 if writer_threads is None else int(writer_threads)
+    with ShardWriter(out_dir / container_name, specs, n, threads=threads, attributes=meta) as writer:
         for a in range(0, n, per):
             b = min(n, a + per)
             writer.write(renderer.render(sel.poses[a:b], dataset.modalities, stored=True))

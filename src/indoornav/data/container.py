@@ -131,12 +131,33 @@ def _json_bytes(obj) -> bytes:
     return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
 
 
+class _Done:
+    def __init__(self, value) -> None:
+        self._value = value
+
+    def result(self):
+        return self._value
+
+    def cancel(self) -> bool:
+        return False
+
+
+class _Inline:
+    """The executor interface, run at once in the calling thread."""
+
+    def submit(self, fn, *args):
+        return _Done(fn(*args))
+
+    def shutdown(self, wait: bool = True) -> None:
+        return None
+
+
 class ShardWriter:
     """Stream the frames of one shard into ``path`` (see the module docstring).
 
     ``n_frames`` is known up front (frame selection comes first); :meth:`write` takes batches
     of consecutive frames, a dict of one (k, *frame_shape) array per spec. ``threads``
-    compress chunks beside the caller; ``max_pending`` bounds the chunks in flight (memory).
+    compress chunks beside the caller (0: in the caller's thread); ``max_pending`` bounds the chunks in flight (memory).
     """
 
     def __init__(self, path, specs: Sequence[ArraySpec], n_frames: int, chunk_frames: int | None = None,
@@ -155,7 +176,9 @@ class ShardWriter:
             raise ContainerError(f"chunk_frames = {chunk_frames!r}: expected an integer >= 1")
         self.attributes = dict(attributes or {})
         self._codecs = {s.name: _blosc(self.codec, np.dtype(s.dtype).itemsize) for s in self.specs}
-        self._pool = ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="shard-writer")
+        # threads = 0: compress in the caller's thread (no hand-off between threads)
+        self._pool = (ThreadPoolExecutor(max_workers=int(threads), thread_name_prefix="shard-writer")
+                      if int(threads) > 0 else _Inline())
         self.max_pending = int(max_pending or 2 * max(1, int(threads)) * len(self.specs) + len(self.specs))
         self._pending: collections.deque = collections.deque()
         self.path.parent.mkdir(parents=True, exist_ok=True)
