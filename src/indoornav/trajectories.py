@@ -7,8 +7,10 @@ rolls the expert out with Habitat's discrete actions and writes, atomically:
 * ``{shard}.parquet`` -- one row per expert step of the successful paths: path_id, step, x,
   y, yaw, row, col, action (taken at this pose; the last step is STOP), room, room_name,
   behavior, goal_x, goal_y;
-* ``{shard}.paths.parquet`` -- one row per pair, failures included with their status
-  (ok / timeout / unreachable / invalid_start / invalid_goal / rollout_failed) and message;
+* ``{shard}.paths.parquet`` -- one row per pair, failures included with their status (ok /
+  too_long / iteration_limit / timeout / unreachable / invalid_start / invalid_goal /
+  unknown_start / unknown_goal / rollout_failed, see :func:`plan_and_roll`) and a message
+  saying why for every pair that is not ok;
 * ``{shard}.dense.parquet`` -- the continuous planned path: path_id, idx, x, y, yaw, s;
 * ``{shard}.timings.parquet`` -- path_id, plan_time_s: wall clock, the one file of this stage
   that is *not* deterministic (never hash it).
