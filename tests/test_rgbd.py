@@ -105,6 +105,7 @@ def test_render_fuse_and_compare_round_trip(tmp_path):
     T = np.array(json.loads((tmp_path / "scene" / "import" / "frame.json").read_text())["transform"])
     r = floorplan_agreement(orig, plan, b_to_a=np.linalg.inv(T))
     assert r["iou"] >= 0.9, r
+    print(f"rgbd round trip: free-space IoU {r['iou']:.3f} against the original plan")
 
     fused = load_mesh(tmp_path / "scene" / "import" / "mesh.ply", tmp_path / "scene" / "import" / "mesh_labels.parquet")
     Ti = np.linalg.inv(T)
@@ -114,4 +115,5 @@ def test_render_fuse_and_compare_round_trip(tmp_path):
     both = (back > 0) & (mm > 0)
     assert both.sum() >= 0.95 * (mm > 0).sum()
     err = np.abs(back[both] - mm[both] / 1000.0)
+    print(f"rgbd round trip: depth rendered back, median error {np.median(err) * 100:.2f} cm")
     assert np.median(err) <= 0.02, np.median(err)

@@ -255,7 +255,21 @@ def fuse(seq: Sequence, voxel: float = 0.03, depth_trunc: float = 6.0, weight_th
     col = mesh.vertex.colors.numpy().astype(np.float64)
     if col.max() <= 1.0 + 1e-6:
         col = col * 255.0
-    return v, t, np.clip(np.rint(col), 0, 255).astype(np.uint8)
+    return _canonical(v, t, np.clip(np.rint(col), 0, 255).astype(np.uint8))
+
+
+def _canonical(v: np.ndarray, t: np.ndarray, c: np.ndarray):
+    """Vertices and faces in a fixed order (the voxel block grid's hash map hands them out in
+    thread order), so that what is sampled from the mesh does not change from run to run."""
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    rank = np.empty(len(v), np.int64)
+    rank[order] = np.arange(len(v))
+    t = rank[t]
+    # Each face starting at its smallest vertex (orientation kept), faces sorted.
+    k = np.argmin(t, axis=1)
+    t = np.stack([t[np.arange(len(t)), k], t[np.arange(len(t)), (k + 1) % 3], t[np.arange(len(t)), (k + 2) % 3]], 1)
+    t = t[np.lexsort((t[:, 2], t[:, 1], t[:, 0]))]
+    return v[order], t, c[order]
 
 
 def rgbd_to_scene(root, out_dir, layout: str = "auto", voxel: float = 0.03, depth_trunc: float = 6.0,
