@@ -119,6 +119,8 @@ def test_sparse_occluded_scan_gives_the_true_free_space(tmp_path, seed):
     n_floor = int((t.column("cls").to_numpy() == 1).sum())
     assert 80 <= n_floor / (gt.sum() * 0.05**2) <= 110  # floor points per m^2 of true free floor
     iou = free_space_iou(plan.free, gt)
+    print(f"sparse scan Area_{seed}: {n_floor / (gt.sum() * 0.05**2):.0f} floor points/m^2, coverage "
+          f"{plan.meta['coverage']:.0%}, free-space IoU {iou:.3f}, robot-connected pieces {_robot_pieces(plan.free)}")
     assert iou >= 0.9, iou
     assert _robot_pieces(plan.free) == _robot_pieces(gt) == 1
     assert not (plan.free & plan.unknown).any()
@@ -129,6 +131,7 @@ def test_sparse_occluded_scan_gives_the_true_free_space(tmp_path, seed):
                for w in plan.meta["warnings"])
     # Without the coverage handling (the old rule: free only where a floor point is) the plan is speckle.
     old = build_floorplan(tmp_path / "points.parquet", None, FloorPlanParams(hole_size=0, support_radius=0))
+    print(f"  without closing: IoU {free_space_iou(old.free, gt):.3f}, {old.meta['free_pieces']} pieces")
     assert free_space_iou(old.free, gt) < 0.5
     assert any("free space falls into" in w and "pieces" in w for w in old.meta["warnings"])
 

@@ -280,6 +280,8 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
     cam = CameraSpec(width=32, height=32)
     da = Renderer(meshes["a"], cam, nthreads=1, floor_z=plans["a"].meta["floor_z"]).render(poses, ("depth",))["depth"]
     db = Renderer(meshes["b"], cam, nthreads=1, floor_z=plans["b"].meta["floor_z"]).render(poses, ("depth",))["depth"]
+    print(f"5e6 m shift: floorplan.png equal, points differ by {np.abs(pa_[['x', 'y', 'z']].to_numpy() - pb_[['x', 'y', 'z']].to_numpy()).max():.1e} m, "
+          f"depth by {np.abs(da - db).max() * 1000:.2f} mm at most over {len(poses)} views")
     assert (da > 0).mean() > 0.5 and np.abs(da - db).max() <= 2e-3
 
 

@@ -234,4 +234,5 @@ def test_georeferenced_scan_keeps_millimetres(tmp_path, synthetic_points):
     # detected tilt differs by a few hundredths of a degree.) Stored as float32 at 5e6 m the
     # plan was stripes (IoU 0.08, issue 14).
     r = floorplan_agreement(plans["local"], plans["utm"])
+    print(f"unlabelled scan at (5e5, 5e6, 300) m: free-space IoU {r['iou']:.3f} against the scan at the origin")
     assert r["iou"] >= 0.97, r
