@@ -239,7 +239,11 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
     from indoornav.rendering import CameraSpec, Renderer
     from indoornav.scenes.meshes import convert_area_meshes
     from indoornav.scenes.synthetic import SyntheticParams, generate_area, write_area
-    from indoornav.trajectories import generate_shard
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
     from indoornav.mesh import load_mesh
 
     p = SyntheticParams.from_config({"width_range": [12.0, 13.0], "depth_range": [9.0, 10.0], "density": 500.0})
@@ -257,8 +261,12 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
         plans[k] = build_floorplan(d / "points.parquet", d / "rooms.csv", FloorPlanParams())
         plans[k].save(d / "plan")
         meshes[k] = load_mesh(d / "mesh.ply", d / "labels.parquet")
-        generate_shard(d / "plan", d / "traj" / "shard_000.parquet", "Area_8", "shard_000", seed=1,
-                       trajectories={"paths_per_area": 3, "n_shards": 1})
+        # One process per shard, as the workflow runs them (OMPL's random generator is process-wide).
+        code = ("import sys; from indoornav.trajectories import generate_shard; "
+                "generate_shard(sys.argv[1], sys.argv[2], 'Area_8', 'shard_000', seed=1, "
+                "trajectories={'paths_per_area': 3, 'n_shards': 1})")
+        subprocess.run([sys.executable, "-c", code, str(d / "plan"), str(d / "traj" / "shard_000.parquet")],
+                       check=True, capture_output=True, env=dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1] / "src")))
         steps[k] = pq.read_table(d / "traj" / "shard_000.parquet").to_pandas()
         paths[k] = pq.read_table(d / "traj" / "shard_000.paths.parquet").to_pandas()
     assert read_parquet_metadata(tmp_path / "b" / "points.parquet")["world_origin"] == [5e6, 5e6, 0.0]
@@ -269,11 +277,12 @@ def test_a_copy_shifted_by_5e6_m_gives_the_same_plan_trajectories_and_renders(tm
     # The same floor plan, cell for cell, in the same local frame.
     assert plans["a"].origin == plans["b"].origin and np.array_equal(plans["a"].free, plans["b"].free)
     assert (tmp_path / "a" / "plan" / "floorplan.png").read_bytes() == (tmp_path / "b" / "plan" / "floorplan.png").read_bytes()
-    # The same episodes: start, goal and geodesic distance (the planner's own paths vary from run to
-    # run on one plan, shifted or not: RRT-Connect on the current main).
+    # The same trajectories: episodes and every expert step.
     assert len(steps["a"]) > 10 and (paths["a"].status == "ok").all()
-    cols = ["path_id", "start_x", "start_y", "start_yaw", "goal_x", "goal_y", "geodesic_m", "status"]
+    cols = ["path_id", "start_x", "start_y", "start_yaw", "goal_x", "goal_y", "geodesic_m", "length_m", "status"]
     assert paths["a"][cols].equals(paths["b"][cols])
+    cols = ["path_id", "step", "x", "y", "yaw", "row", "col", "action", "room", "behavior"]
+    assert steps["a"][cols].equals(steps["b"][cols])
     # The same renders at the same poses (mesh vertices agree to float32 precision).
     assert np.abs(meshes["a"].vertices - meshes["b"].vertices).max() <= 1e-3
     poses = steps["a"][["x", "y", "yaw"]].to_numpy()[::10][:8]
