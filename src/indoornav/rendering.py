@@ -309,7 +309,7 @@ class Renderer:
         if k is None:
             return self._shade_numpy(hit, out)
         P = hit["t_hit"].size
-        none8, none16, none32, nonef = (np.zeros(1, d) for d in (np.uint8, np.uint16, np.int32, np.float32))
+        none8, none16, none32, nonef = _NO_OUTPUT
 
         def flat(name, dummy, channels=1):
             a = out.get(name)
@@ -369,6 +369,8 @@ class Renderer:
                     rgb_out[sel] = rgb.astype(np.uint8)  # truncating c + 0.5 rounds
 
 _KERNELS: object = None
+# placeholders for the outputs a call does not ask for (never written)
+_NO_OUTPUT = tuple(np.zeros(1, d) for d in (np.uint8, np.uint16, np.int32, np.float32))
 
 
 def _kernels():
@@ -849,14 +851,18 @@ def frame_strip(
     ``which="turn"``: the initial turn in place (Figure 6). ``path_id`` None picks the shard's
     longest path (by frames). With ``caption`` each column is headed by its step and action.
     """
-    import cv2
-    import pandas as pd
     from pathlib import Path
 
     from .data import open_shard
 
     shard_dir = Path(shard_dir)
-    sh = open_shard(shard_dir / "frames.parquet")
+    with open_shard(shard_dir / "frames.parquet") as sh:
+        return _frame_strip(sh, shard_dir, path_id, n, modalities, which, scale, max_depth, caption)
+
+
+def _frame_strip(sh, shard_dir, path_id, n, modalities, which, scale, max_depth, caption) -> np.ndarray:
+    import cv2
+
     df = sh.frames
     if len(df) == 0:
         raise RenderError(f"{shard_dir}/frames.parquet: no frames to draw")

@@ -130,6 +130,16 @@ class Shard:
             return self.container.read_all(modality)
         return self.read(modality, np.arange(len(self)))
 
+    def close(self) -> None:
+        if self.container is not None:
+            self.container.close()
+
+    def __enter__(self) -> "Shard":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def K(self) -> np.ndarray:
         cam = self.meta.get("camera") or {}
         if "K" in cam:

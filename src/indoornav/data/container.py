@@ -131,6 +131,25 @@ def _json_bytes(obj) -> bytes:
     return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
 
 
+class _AppendOnly:
+    """A write-only view of a file that cannot seek (so zipfile never goes back)."""
+
+    def __init__(self, f) -> None:
+        self._f = f
+
+    def write(self, b) -> int:
+        return self._f.write(b)
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def tell(self) -> int:
+        raise OSError("append-only stream")
+
+    def seek(self, *args) -> int:
+        raise OSError("append-only stream")
+
+
 class _Done:
     def __init__(self, value) -> None:
         self._value = value
@@ -181,11 +200,15 @@ class ShardWriter:
                       if int(threads) > 0 else _Inline())
         self.max_pending = int(max_pending or 2 * max(1, int(threads)) * len(self.specs) + len(self.specs))
         self._pending: collections.deque = collections.deque()
+        self._free: dict[str, list] = {s.name: [] for s in self.specs}
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         os.close(fd)
         self._tmp = Path(tmp)
-        self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+        self._file = open(self._tmp, "wb", buffering=1 << 20)
+        # an append-only stream: zipfile then writes each entry once (with a data descriptor)
+        # instead of seeking back to patch its header, which flushed the buffer for every chunk
+        self._zip = zipfile.ZipFile(_AppendOnly(self._file), "w", compression=zipfile.ZIP_STORED, allowZip64=True)
         self._new_buffers()
         self._fill = 0
         self._chunk = 0
@@ -194,7 +217,9 @@ class ShardWriter:
         self._closed = False
 
     def _new_buffers(self) -> None:
-        self._buf = {s.name: np.zeros((self.chunk_frames, *s.frame_shape), s.dtype) for s in self.specs}
+        # chunk buffers come back from the compressor (_drain) and are reused: no page faults
+        self._buf = {s.name: (self._free[s.name].pop() if self._free[s.name]
+                              else np.empty((self.chunk_frames, *s.frame_shape), s.dtype)) for s in self.specs}
 
     def _entry(self, key: str, data) -> None:
         zi = zipfile.ZipInfo(key, date_time=ZIP_DATE)
@@ -206,8 +231,9 @@ class ShardWriter:
     def _flush_chunk(self) -> None:
         for s in self.specs:
             buf = self._buf[s.name]
+            buf[self._fill :] = 0  # the edge chunk's padding (outside the array): zeros, same bytes each run
             self._pending.append((chunk_key(s.name, self._chunk, 1 + len(s.frame_shape)),
-                                  self._pool.submit(self._codecs[s.name].encode, buf)))
+                                  self._pool.submit(self._codecs[s.name].encode, buf), s.name, buf))
         self._new_buffers()
         self._chunk += 1
         self._fill = 0
@@ -215,8 +241,9 @@ class ShardWriter:
 
     def _drain(self, keep: int) -> None:
         while len(self._pending) > keep:
-            key, fut = self._pending.popleft()
+            key, fut, name, buf = self._pending.popleft()
             self._entry(key, fut.result())
+            self._free[name].append(buf)
 
     def write(self, batch: Mapping[str, np.ndarray]) -> None:
         if self._closed:
@@ -263,8 +290,9 @@ class ShardWriter:
                 self._entry(f"{s.name}/zarr.json",
                             _json_bytes(array_metadata(s, self.n_frames, self.chunk_frames, self.codec)))
             self._zip.close()
-            with open(self._tmp, "rb+") as f:
-                os.fsync(f.fileno())
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
             from ..artifacts import _UMASK
 
             os.chmod(self._tmp, 0o666 & ~_UMASK)
@@ -279,14 +307,15 @@ class ShardWriter:
 
     def abort(self) -> None:
         self._closed = True
-        for _, fut in self._pending:
+        for _, fut, _, _ in self._pending:
             fut.cancel()
         self._pending.clear()
         self._pool.shutdown(wait=True)
-        try:
-            self._zip.close()
-        except Exception:  # pragma: no cover - already broken
-            pass
+        for close in (self._zip.close, self._file.close):
+            try:
+                close()
+            except Exception:  # pragma: no cover - already broken
+                pass
         try:
             self._tmp.unlink()
         except FileNotFoundError:
