@@ -188,8 +188,8 @@ def eval_train_floors():
 
 
 def learn_params(wildcards):
-    """What the train rule reads: the learning keys (DAgger's left out), the robot, actions and
-    the trajectory keys of the expert (margin, lookahead)."""
+    """The config keys a train job reads, and only those: the learning keys (DAgger's left out),
+    the robot, actions and the trajectory keys of the expert (margin, lookahead)."""
     traj = config["trajectories"]
     return {
         "learning": {k: v for k, v in learning_cfg().items() if k != "dagger"},
