@@ -417,12 +417,13 @@ class ShardContainer:
         self._lock = threading.Lock()
 
     def _open(self) -> None:
+        f = open(self.path, "rb")
         try:
-            f = open(self.path, "rb")
             size = os.fstat(f.fileno()).st_size
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
             zf = zipfile.ZipFile(f)
         except zipfile.BadZipFile as e:
+            f.close()
             raise ContainerError(f"{self.path}: not a zip container ({e}); re-render the shard") from e
         entries = {}
         for zi in zf.infolist():
@@ -539,8 +540,14 @@ class ShardContainer:
             out[a:b] = self._decode(info, k)[: b - a]
         return out
 
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
+
     def close(self) -> None:
-        if self._pid is None:
+        if getattr(self, "_pid", None) is None:
             return
         try:
             if isinstance(self._mm, mmap.mmap):
