@@ -54,7 +54,7 @@ def test_cross_key_errors_name_the_key(cfg, expected):
 def test_the_default_config_is_valid(repo_root):
     cfg = yaml.safe_load((repo_root / "config" / "config.yaml").read_text())
     validate_config(cfg)
-    assert cfg["default_models"] == ["cnn_gru"]
+    assert cfg["default_models"] == ["map_gru"] and cfg["models"]["map_gru"]["type"] == "map_gru"
 
 
 def test_equal_range_ends_are_a_fixed_value():
@@ -126,3 +126,12 @@ def test_ranges_in_pyproject_exact_versions_in_constraints(repo_root):
     assert names <= {n.lower() for n in pins}, names - {n.lower() for n in pins}
     make = (repo_root / "Makefile").read_text()
     assert make.count("-c constraints.txt") == 2
+
+
+def test_extra_synthetic_floors_join_areas_and_training(repo_root):
+    cfg = yaml.safe_load((repo_root / "config" / "config.yaml").read_text())
+    cfg["learning"]["extra_synthetic_floors"] = 3
+    validate_config(cfg)
+    assert cfg["areas"] == ["Area_1", "Area_2", "Area_3", "Area_4", "Area_5", "Area_6"]
+    assert cfg["learning"]["train_areas"] == ["Area_1", "Area_2", "Area_4", "Area_5", "Area_6"]
+    assert "Area_3" not in cfg["learning"]["train_areas"] and cfg["learning"]["test_areas"] == ["Area_3"]

@@ -130,11 +130,38 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
             words = " or ".join(_TYPE_WORDS.get(w, w) for w in want)
             msg = f"{e.instance!r} is {_TYPE_WORDS.get(_json_type(e.instance), type(e.instance).__name__)}; expected {words}"
         raise ConfigError(f"{where}: config key '{key}': {msg} (see config/README.md)")
+    _add_training_floors(config, where)
     _check_semantics(config, where)
     canonical = _sorted_keys(config)
     config.clear()  # in place: the Snakefile's ``config`` object stays the same object
     config.update(canonical)
     return config
+
+
+def _add_training_floors(cfg: dict, where: str) -> None:
+    """``learning.extra_synthetic_floors: N`` adds N seeded synthetic floors to ``areas`` and to
+    ``learning.train_areas`` (the next free ``Area_<k>`` names; synthetic whatever the scenes
+    source): data at the scale learning needs without listing every floor."""
+    learn = cfg.get("learning") or {}
+    n = int(learn.get("extra_synthetic_floors") or 0)
+    if n <= 0:
+        return
+    areas = list(cfg.get("areas") or [])
+    nums = [int(a.split("_", 1)[1]) for a in areas if a.startswith("Area_") and a.split("_", 1)[1].isdigit()]
+    test = set(learn.get("test_areas") or [])
+    start = max(nums, default=0) + 1
+    extra = [f"Area_{k}" for k in range(start, start + n)]
+    clash = sorted(set(extra) & test)
+    if clash:
+        raise ConfigError(f"{where}: config key 'learning.extra_synthetic_floors' would add {clash}, named in "
+                          "learning.test_areas; name the test areas among 'areas'")
+    cfg["areas"] = areas + extra
+    learn["train_areas"] = list(learn.get("train_areas") or []) + extra
+    scenes = cfg.setdefault("scenes", {})
+    if scenes.get("source", "synthetic") != "synthetic":
+        per = scenes.setdefault("per_area", {})
+        for a in extra:
+            per.setdefault(a, {"source": "synthetic", "root": "resources/synthetic"})
 
 
 def _sorted_keys(obj: Any) -> Any:

@@ -4,7 +4,9 @@
 ``map_gru`` (in the spirit of CMP, Gupta et al. 2017, and of Active Neural SLAM's split into
 mapper, planner and learned local policy): the egocentric map of :mod:`indoornav.nav.mapping`
 at two scales (occupied, explored, goal, relative cost-to-go) + the planner's short-term goal
-on that map + point goal + previous action (+ depth when ``use_depth``) -> CNN -> GRU -> logits.
+on that map and the action its heading rule proposes (the classical mapping agent's choice: the
+network learns from the expert when to follow it and when not) + point goal + previous action
+(+ depth when ``use_depth``) -> CNN -> GRU -> logits.
 
 Both keep a recurrent state over the episode; :func:`build_model` returns a module with
 ``forward(batch, h) -> (action_logits, behaviour_logits, h)`` over (B, T, ...) sequences.
@@ -69,7 +71,7 @@ def build_model(mcfg: dict[str, Any]):
                 enc, n = _conv_stack(c, mcfg["map_encoder_channels"], (s, s), first_kernel=3)
                 self.encoders["egomap"] = nn.Sequential(enc, nn.Linear(n, h), nn.ReLU(inplace=True))
                 width += h
-            self.goal_fc = nn.Sequential(nn.Linear(6 if "egomap" in inputs else 3, 32), nn.ReLU(inplace=True))
+            self.goal_fc = nn.Sequential(nn.Linear(10 if "egomap" in inputs else 3, 32), nn.ReLU(inplace=True))
             self.prev_emb = nn.Embedding(N_ACTIONS + 1, 16)
             self.fuse = nn.Sequential(nn.Linear(width + 48, h), nn.ReLU(inplace=True))
             self.gru = nn.GRU(h, h, batch_first=True)
@@ -87,7 +89,7 @@ def build_model(mcfg: dict[str, Any]):
                 x = batch["egomap"]
                 parts.append(self.encoders["egomap"](x.reshape(B * T, *x.shape[2:])).reshape(B, T, -1))
             if "egomap" in self.encoders:
-                goal = torch.cat([goal, batch["subgoal"]], dim=-1)
+                goal = torch.cat([goal, batch["subgoal"], batch["plan_action"]], dim=-1)
             parts.append(self.goal_fc(goal))
             parts.append(self.prev_emb(batch["prev_action"]))
             z = self.fuse(torch.cat(parts, dim=-1))
@@ -107,6 +109,8 @@ def to_batch(arrs: dict, mcfg: dict, device=None) -> dict:
     out["goal"] = torch.from_numpy(g)
     pa = np.asarray(arrs["prev_action"], np.int64).copy()
     pa[pa < 0] = N_ACTIONS
+    if not mcfg.get("use_prev_action", True):
+        pa[:] = N_ACTIONS  # the "no previous action" token everywhere: no copy-the-last-action shortcut
     out["prev_action"] = torch.from_numpy(pa)
     if "depth" in mcfg["inputs"]:
         md = float(mcfg["max_depth"])
@@ -116,6 +120,7 @@ def to_batch(arrs: dict, mcfg: dict, device=None) -> dict:
     if "egomap" in mcfg["inputs"]:
         out["egomap"] = torch.from_numpy(np.ascontiguousarray(np.asarray(arrs["egomap"], np.float32) / 255.0))
         out["subgoal"] = torch.from_numpy(goal_features(arrs["subgoal"], 1.0))
+        out["plan_action"] = torch.from_numpy(np.eye(N_ACTIONS, dtype=np.float32)[np.asarray(arrs["plan_action"], np.int64)])
     if device is not None:
         out = {k: v.to(device) for k, v in out.items()}
     return out

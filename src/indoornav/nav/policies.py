@@ -41,6 +41,21 @@ def point_goal(x, y, yaw, gx, gy):
     return np.hypot(dx, dy), np.asarray(wrap_angle(np.arctan2(dy, dx) - yaw), np.float64)
 
 
+def lattice_action(yaw: float, bearing: float, turn: float, blocked: Sequence[float] = (), half: float | None = None) -> int:
+    """The expert's heading rule: of the headings reachable by whole turns, the one nearest the
+    bearing that is not known blocked (a FORWARD there collided); FORWARD when it is the current
+    heading, else one turn toward it."""
+    n = max(1, int(round(math.pi / turn)))
+    half = 0.5 * turn + 1e-6 if half is None else half
+    ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
+    for k in ks:
+        h = yaw + k * turn
+        if any(abs(float(wrap_angle(h - b))) < half for b in blocked):
+            continue
+        return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)
+    return TURN_LEFT
+
+
 class CollisionMemory:
     """Collision-aware decoding: a MOVE_FORWARD that left the GPS reading unchanged was
     blocked; at that position the blocked headings are remembered, and while facing one,
@@ -125,6 +140,7 @@ class RecurrentNetPolicy(Policy):
         self.hidden = self._torch.zeros(1, n, h, device=self.device)
         self.memory = CollisionMemory(n, world.space.turn_angle)
         self.step_len = world.space.forward_step
+        self.turn = world.space.turn_angle
         self.success = float(world.success_distance)
         self.maps = None
         if self.map_spec is not None:
@@ -144,16 +160,20 @@ class RecurrentNetPolicy(Policy):
         if "depth" in self.inputs:
             arrs["depth"] = depth[:, None]
         if self.maps is not None:
-            feats, sub = [], []
+            feats, sub, pa = [], [], []
             for k, i in enumerate(idx):
                 m = self.maps[int(i)]
                 if bumped[k]:
                     m.collision(self.memory.last[int(i)][:3], self.step_len)
                 m.integrate(depth[k], poses[k])
                 feats.append(m.features(poses[k]))
-                sub.append(m.subgoal(poses[k], self.lookahead))
+                sg = m.subgoal(poses[k], self.lookahead)
+                sub.append(sg)
+                pa.append(lattice_action(float(poses[k][2]), float(poses[k][2]) + sg[1], self.turn,
+                                         self.memory.blocked[int(i)], self.memory.half))
             arrs["egomap"] = np.stack(feats)[:, None]
             arrs["subgoal"] = np.asarray(sub, np.float64)[:, None]
+            arrs["plan_action"] = np.asarray(pa, np.int64)[:, None]
         with self._torch.no_grad():
             x = to_batch(arrs, self.mcfg, self.device)
             ti = self._torch.from_numpy(idx.astype(np.int64)).to(self.device)
@@ -161,7 +181,7 @@ class RecurrentNetPolicy(Policy):
             self.hidden[:, ti] = h
             logits = la[:, 0].cpu().numpy()
         if self.record:
-            self.last_inputs = {k: v[:, 0] for k, v in arrs.items() if k in ("egomap", "subgoal")}
+            self.last_inputs = {k: v[:, 0] for k, v in arrs.items() if k in ("egomap", "subgoal", "plan_action")}
         if self.stop == "goal_sensor":
             logits = logits.copy()
             logits[:, STOP] = -np.inf
@@ -199,21 +219,6 @@ class MappingAgent(Policy):
                      for e in self.episodes]
         self.memory = CollisionMemory(len(self.episodes), world.space.turn_angle)
 
-    def _lattice(self, i: int, m: EgoMap, x: float, y: float, yaw: float, bearing: float, space) -> int:
-        """The expert's heading rule on the robot's own map: of the headings reachable by whole
-        turns, the one nearest the bearing that is not known blocked here (a FORWARD there
-        collided); FORWARD when it is the current heading, else one turn."""
-        turn = space.turn_angle
-        n = max(1, int(round(math.pi / turn)))
-        blocked = self.memory.blocked[i]
-        ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
-        for k in ks:
-            h = yaw + k * turn
-            if any(abs(float(wrap_angle(h - b))) < self.memory.half for b in blocked):
-                continue
-            return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)
-        return TURN_LEFT
-
     def act(self, idx, poses, prev_action, obs):
         depth = obs["depth"]
         out = np.empty(len(idx), np.int64)
@@ -230,7 +235,7 @@ class MappingAgent(Policy):
                 a = STOP
             else:
                 bearing = yaw + m.subgoal(poses[k], self.lookahead)[1]
-                a = self._lattice(i, m, x, y, yaw, bearing, space)
+                a = lattice_action(yaw, bearing, space.turn_angle, self.memory.blocked[i], self.memory.half)
             self.memory.remember(i, poses[k], a)
             out[k] = a
         return out

@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 MODEL_DEFAULTS: dict[str, Any] = {
     "type": "cnn_gru",  # cnn_gru (depth) or map_gru (egocentric map)
     "use_depth": False,  # map_gru: also encode the depth frame
+    "use_prev_action": True,  # feed the previous action (imitation learns to copy it: see config/README)
     "encoder_channels": [32, 64, 64],
     "map_encoder_channels": [32, 64, 64],
     "hidden": 128,
@@ -173,19 +174,22 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
                     "consecutive; render with keyframes every_k: 1 for sequence models", gaps)
     seqs = b.build()
     if spec is not None:
-        add_maps(seqs, spec, camera, space.forward_step, lookahead)
+        add_maps(seqs, spec, camera, space.forward_step, lookahead, space.turn_angle)
     if "depth" not in mcfg["inputs"]:
         seqs.depth = None
     return seqs, stats
 
 
-def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahead: float = 0.6) -> Sequences:
+def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahead: float = 0.6,
+             turn: float = math.radians(10.0)) -> Sequences:
     """Fill ``seqs.egomap`` by replaying each episode's depth frames and poses into a fresh
     :class:`EgoMap`, exactly as the policy builds it online (goal from the last pose + point goal)."""
     from .mapping import EgoMap
 
+    from .policies import lattice_action
+
     graphs: dict = {}
-    feats, sub = [], []
+    feats, sub, pa = [], [], []
     for e in range(seqs.n_episodes):
         sl = seqs.episode(e)
         pose = seqs.pose[sl]
@@ -193,16 +197,24 @@ def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahea
         x, y, yaw = pose[0]
         goal = (x + rho * math.cos(yaw + phi), y + rho * math.sin(yaw + phi))
         m = EgoMap(spec, (x, y), goal, camera, graph_cache=graphs)
-        prev = None
+        prev = bumped = None
+        blocked: list[float] = []
         for j in range(len(pose)):
             if prev is not None and seqs.prev_action[sl][j] == 1 and np.allclose(pose[j, :2], prev[:2]):
                 m.collision(prev, forward_step)
+                blocked.append(float(prev[2]))
+                bumped = prev
             m.integrate(seqs.depth[sl][j], pose[j])
             feats.append(m.features(pose[j]))
-            sub.append(m.subgoal(pose[j], lookahead))
+            sg = m.subgoal(pose[j], lookahead)
+            sub.append(sg)
+            if bumped is not None and not np.allclose(pose[j, :2], bumped[:2]):
+                blocked = []
+            pa.append(lattice_action(float(pose[j, 2]), float(pose[j, 2]) + sg[1], turn, blocked))
             prev = pose[j]
     seqs.egomap = np.stack(feats) if feats else None
     seqs.subgoal = np.asarray(sub, np.float64).reshape(-1, 2)
+    seqs.plan_action = np.asarray(pa, np.int64)
     return seqs
 
 
@@ -247,7 +259,7 @@ def samples_to_sequences(samples: dict, area: str, tag: str) -> Sequences:
         st = {"goal": (rho[k], phi[k]), "prev_action": int(samples["prev_action"][k]), "action": int(samples["action"][k]),
               "ties": samples["ties"][k], "behavior": IGNORE,
               "pose": (samples["x"][k], samples["y"][k], samples["yaw"][k])}
-        for m in ("depth", "egomap", "subgoal"):
+        for m in ("depth", "egomap", "subgoal", "plan_action"):
             if samples.get(m) is not None:
                 st[m] = samples[m][k]
         b.add(key, key, area, **st)
