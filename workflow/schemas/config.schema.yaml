@@ -165,7 +165,7 @@ properties:
           items: {type: string, enum: [rgb, depth, semantic, instance, room]}
           minItems: 1
           default: [rgb, depth, semantic]
-        png_compression: {type: integer, minimum: 0, maximum: 9, default: 1, description: zlib level of the PNGs.}
+        png_compression: {type: integer, minimum: 0, maximum: 9, default: 1, description: zlib level of the PNG export (results/exports/png).}
         keyframes:
           type: object
           additionalProperties: false
