@@ -26,11 +26,16 @@ Outputs per view
   coordinates, times a per-face shading factor ``ambient + diffuse * |n . l|`` (``n`` the face
   normal, ``l`` a fixed light direction; two-sided), black where nothing is hit;
 * ``depth`` (H, W) float32: z-depth in metres along the optical axis (not the ray length),
-  0 where nothing is hit. Saved as uint16 millimetres (rounded, clipped at 65.535 m);
+  0 where nothing is hit. Stored as uint16 millimetres (rounded, clipped at 65.535 m);
 * ``semantic`` (H, W) uint8: class id (:data:`indoornav.classes.CLASSES`), 255 = no hit;
-* ``instance`` (H, W) int32: the face's instance id, -1 = no hit (saved as uint16 PNG with
-  65535 = no hit);
-* ``room`` (H, W) int32: the face's room id (``rooms.csv``), 0 = none or no hit (uint16 PNG).
+* ``instance`` (H, W) int32: the face's instance id, -1 = no hit (the PNG export writes uint16
+  with 65535 = no hit);
+* ``room`` (H, W) int32: the face's room id (``rooms.csv``), 0 = none or no hit.
+
+A shard's views go into one container (:mod:`indoornav.data.container`) with its
+``frames.parquet`` beside it; :func:`render_shard` is frame selection (:func:`select_frames`),
+the render loop feeding a :class:`indoornav.data.ShardWriter` and the table
+(:func:`frames_table`).
 
 Rays are scaled so that their camera-frame z component is 1: Embree's hit distance is then
 the z-depth itself.
