@@ -180,9 +180,9 @@ class _AlwaysForward(Policy):
         logits = np.array([-9.0, 2.0, 1.0, 0.0])
         out = []
         for k, i in enumerate(idx):
-            self.memory.observe(int(i), poses[k])
+            self.memory.observe(int(i), poses[k], int(prev_action[k]))
             a = self.memory.decode(int(i), poses[k], F, logits) if self.aware else F
-            self.memory.remember(int(i), poses[k], a)
+            self.memory.remember(int(i), poses[k])
             out.append(a)
         return np.array(out, np.int64)
 

@@ -238,7 +238,8 @@ def test_dagger_then_closed_loop_evaluation(run, tmp_path):
     expected = {"expert", "mapping_agent", "goal_follower", "forward_only", "random", "bc", "dagger",
                 "bc_learned_stop", "dagger_learned_stop"}
     assert set(df.policy) == expected and (df.groupby("policy").size() == 3).all()
-    assert set(summary["test"]) == expected and set(summary["train"]) == expected
+    assert set(summary["test"]) == expected
+    assert set(summary["train"]) == expected - {"bc_learned_stop", "dagger_learned_stop"}
     assert summary["splits"] == {"Area_3": "test", "Area_1": "train"}
     assert summary["test"]["expert"]["success"] == 1.0
     assert set(summary["test"]["bc"]["by_geodesic"]) == {"1-3", "3-6", "6-12", "12-30"}

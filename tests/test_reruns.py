@@ -102,6 +102,7 @@ TABLE = [
     ("scenes.synthetic.density", 1500, SCENE),
     ("seed", 43, SCENE),
     ("learning.epochs", 2, set()),
+    ("learning.dagger.rounds", 3, set()),
     ("evaluation.episodes_per_area", 5, set()),
 ]
 
@@ -115,6 +116,7 @@ LEARNING_TABLE = [
     ("datasets.rgbd64.width", LEARNING_RULES),
     ("learning.epochs", LEARNING_RULES),
     ("evaluation.episodes_per_area", {"evaluate", "eval_table"}),
+    ("learning.dagger.rounds", {"dagger", "evaluate", "eval_table"}),  # BC is not retrained
 ]
 VALUES = {k: v for k, v, _ in TABLE}
 
@@ -149,8 +151,6 @@ def test_editing_a_variant_reruns_only_that_variant(base_jobs):
     assert {dict(w).get("dataset") for r, w in rerun if r in RENDERS} == {"rgbd64"}
 
 
-@pytest.mark.xfail(reason="learning.smk / evaluation.smk params are being rewritten (issue 15 leaves them to the lead)",
-                   strict=False)
 @pytest.mark.parametrize("key,expected", [pytest.param(k, e, id=k) for k, e in LEARNING_TABLE])
 def test_rerun_table_learning(base_jobs, key, expected):
     _, rules = _rules_after(base_jobs, key, VALUES[key])

@@ -49,6 +49,7 @@ def slurm_tiny_config() -> dict:
         "learning": {"train_areas": areas[:-1], "test_areas": areas[-1:], "epochs": 1, "batch_size": 32,
                      "num_threads": 1},
         "models": {"cnn_gru": {"encoder_channels": [8, 16], "hidden": 32}},
+        "default_models": ["cnn_gru"],
         "evaluation": {"episodes_per_area": 2, "max_steps": 60, "baselines": ["expert"]},
     })
 

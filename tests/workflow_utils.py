@@ -21,6 +21,7 @@ TINY = {
     "trajectories": {"paths_per_area": 6, "n_shards": 2, "min_geodesic_m": 2.0, "max_geodesic_m": 10.0},
     "datasets": {"rgbd64": {"width": 32, "height": 32, "modalities": ["rgb", "depth"]}},
     "models": {"cnn_gru": {"encoder_channels": [8, 16], "hidden": 32}},
+    "default_models": ["cnn_gru"],
     "learning": {"epochs": 3, "batch_size": 64},
     "evaluation": {"episodes_per_area": 4, "max_steps": 150, "baselines": ["expert", "random"]},
 }

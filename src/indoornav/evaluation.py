@@ -259,7 +259,8 @@ def evaluate_stage(
                 pols.append(MappingAgent(camera, robot, float(traj.get("margin", 0.05)), float(traj.get("lookahead_m", 0.6))))
             else:
                 pols.append(BASELINES[b]())
-        pols += nets
+        # the STOP / decoding variants are compared on the unseen areas only (half the cost)
+        pols += [p for p in nets if split == "test" or not p.name.endswith(("_learned_stop", "_plain"))]
         df, rollouts = evaluate_area(
             world, pols, seed, renderer, ecfg["episodes_per_area"], ecfg["max_steps"],
             ecfg["min_geodesic_m"], ecfg["max_geodesic_m"], ecfg["straight_ratio"],

@@ -297,19 +297,38 @@ class EgoMap:
                     best = min(best, float(cost[rr, cc]) + math.hypot(cx - x, cy - y))
         return best
 
-    def subgoal(self, pose, lookahead: float = 0.6) -> tuple[float, float]:
-        """The short-term goal: (distance, bearing relative to the heading) of the point
-        ``lookahead`` along the descent of the cost-to-go (the point goal when none)."""
+    def subgoal(self, pose, lookahead: float = 0.6, horizon: float = 2.0) -> tuple[float, float]:
+        """The short-term goal: (distance, bearing relative to the heading) of the farthest point
+        of the cost-to-go's descent within ``horizon`` that the robot sees along a straight,
+        traversable segment (a string-pulled carrot, like the expert's), at least the point
+        ``lookahead`` along it; the point goal when there is no descent."""
         x, y, yaw = (float(v) for v in pose)
         self.cost_to_go((x, y))
-        cells = self.descent(x, y, int(math.ceil(lookahead / self.spec.cell)))
+        cs = self.spec.cell
+        cells = self.descent(x, y, int(math.ceil(max(horizon, lookahead) / cs)))
         if cells:
-            r, c = cells[-1]
-            px, py = self.x0 + (c + 0.5) * self.spec.cell, self.y1 - (r + 0.5) * self.spec.cell
+            rc = np.asarray(cells, np.float64)
+            px = self.x0 + (rc[:, 1] + 0.5) * cs
+            py = self.y1 - (rc[:, 0] + 0.5) * cs
+            k_min = min(len(cells) - 1, int(math.ceil(lookahead / cs)) - 1)
+            free = self.traversable()
+            H, W = self.shape
+            t = np.linspace(0.0, 1.0, 24)[None, :]
+            sx = x + t * (px[:, None] - x)
+            sy = y + t * (py[:, None] - y)
+            r, c = self.cell_of(sx, sy)
+            ok = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+            seen = np.where(ok, free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)], False)
+            r0, c0 = self.cell_of(x, y)
+            if 0 <= r0 < H and 0 <= c0 < W and not free[r0, c0]:
+                seen[:, :3] = True  # standing in an inflated cell: judge the way out beyond it
+            vis = np.flatnonzero(seen.all(axis=1))
+            j = int(vis.max()) if len(vis) and vis.max() >= k_min else k_min
+            tx, ty = float(px[j]), float(py[j])
         else:
-            px, py = self.goal
-        ang = math.atan2(py - y, px - x) - yaw
-        return math.hypot(px - x, py - y), math.atan2(math.sin(ang), math.cos(ang))
+            tx, ty = self.goal
+        ang = math.atan2(ty - y, tx - x) - yaw
+        return math.hypot(tx - x, ty - y), math.atan2(math.sin(ang), math.cos(ang))
 
     # -- policy input ------------------------------------------------------------------
     def features(self, pose) -> np.ndarray:

@@ -57,41 +57,44 @@ def lattice_action(yaw: float, bearing: float, turn: float, blocked: Sequence[fl
 
 
 class CollisionMemory:
-    """Collision-aware decoding: a MOVE_FORWARD that left the GPS reading unchanged was
-    blocked; at that position the blocked headings are remembered, and while facing one,
-    FORWARD is replaced by the last turn (else the preferred turn)."""
+    """Collision-aware decoding: a MOVE_FORWARD (the action executed last, which under DAgger's
+    mixture may be the expert's) that left the GPS reading unchanged was blocked; at that
+    position the blocked headings are remembered, and while facing one, FORWARD is replaced by
+    the last turn (else the preferred turn)."""
 
     def __init__(self, n: int, turn_angle: float):
-        self.last: list = [None] * n  # (x, y, yaw, action)
+        self.last: list = [None] * n  # (x, y, yaw) of the previous step
+        self.prev: list[int] = [-1] * n  # the action executed there
         self.blocked: list[list[float]] = [[] for _ in range(n)]
         self.half = 0.5 * turn_angle + 1e-6
 
-    def observe(self, i: int, pose) -> bool:
-        """Update with the new pose of episode ``i``; True when its last FORWARD was blocked."""
+    def observe(self, i: int, pose, executed: int) -> bool:
+        """Update with the new pose of episode ``i`` and the action executed to reach it; True
+        when that was a blocked FORWARD."""
         last = self.last[i]
+        self.prev[i] = int(executed)
         if last is None:
             return False
         if abs(pose[0] - last[0]) > 1e-9 or abs(pose[1] - last[1]) > 1e-9:
             self.blocked[i] = []
             return False
-        if last[3] == MOVE_FORWARD:
+        if int(executed) == MOVE_FORWARD:
             self.blocked[i].append(last[2])
             return True
         return False
 
     def decode(self, i: int, pose, action: int, logits: np.ndarray | None) -> int:
         if action == MOVE_FORWARD and any(abs(float(wrap_angle(pose[2] - b))) < self.half for b in self.blocked[i]):
-            last = self.last[i]
-            if last is not None and last[3] in (TURN_LEFT, TURN_RIGHT):
-                action = last[3]
+            if self.prev[i] in (TURN_LEFT, TURN_RIGHT):
+                action = self.prev[i]
             elif logits is not None:
                 action = TURN_LEFT if logits[TURN_LEFT] >= logits[TURN_RIGHT] else TURN_RIGHT
             else:
                 action = TURN_LEFT
         return action
 
-    def remember(self, i: int, pose, action: int) -> None:
-        self.last[i] = (float(pose[0]), float(pose[1]), float(pose[2]), int(action))
+    def remember(self, i: int, pose) -> None:
+        self.last[i] = (float(pose[0]), float(pose[1]), float(pose[2]))
 
 
 class RecurrentNetPolicy(Policy):
@@ -156,7 +159,7 @@ class RecurrentNetPolicy(Policy):
         rho, phi = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], gx, gy)
         depth = (obs or {}).get("depth")
         arrs = {"goal": np.stack([rho, phi], 1)[:, None], "prev_action": np.asarray(prev_action, np.int64)[:, None]}
-        bumped = [self.memory.observe(int(i), poses[k]) for k, i in enumerate(idx)]
+        bumped = [self.memory.observe(int(i), poses[k], int(prev_action[k])) for k, i in enumerate(idx)]
         if "depth" in self.inputs:
             arrs["depth"] = depth[:, None]
         if self.maps is not None:
@@ -193,7 +196,7 @@ class RecurrentNetPolicy(Policy):
             if self.avoid_collisions and a != STOP:
                 a = self.memory.decode(int(i), poses[k], a, logits[k])
             act[k] = a
-            self.memory.remember(int(i), poses[k], a)
+            self.memory.remember(int(i), poses[k])
         return act
 
 
@@ -227,7 +230,7 @@ class MappingAgent(Policy):
             i = int(i)
             x, y, yaw = (float(v) for v in poses[k])
             m = self.maps[i]
-            if self.memory.observe(i, poses[k]):
+            if self.memory.observe(i, poses[k], int(prev_action[k])):
                 m.collision(self.memory.last[i][:3], space.forward_step)
             m.integrate(depth[k], poses[k])
             e = self.episodes[i]
@@ -236,7 +239,7 @@ class MappingAgent(Policy):
             else:
                 bearing = yaw + m.subgoal(poses[k], self.lookahead)[1]
                 a = lattice_action(yaw, bearing, space.turn_angle, self.memory.blocked[i], self.memory.half)
-            self.memory.remember(i, poses[k], a)
+            self.memory.remember(i, poses[k])
             out[k] = a
         return out
 
