@@ -64,7 +64,7 @@ learning:
   train_areas: [Area_1, Area_2]
   test_areas: [Area_3] # never seen in training
   epochs: 12
-  dagger: {enabled: true, rounds: 2, episodes_per_round: 20, epochs: 3}
+  dagger: {enabled: true, rounds: 3, episodes_per_round: 24, epochs: 3}
 
 evaluation:
   episodes_per_area: 30

@@ -102,7 +102,7 @@ TABLE = [
     ("scenes.synthetic.density", 1500, SCENE),
     ("seed", 43, SCENE),
     ("learning.epochs", 2, set()),
-    ("learning.dagger.rounds", 3, set()),
+    ("learning.dagger.rounds", 4, set()),
     ("evaluation.episodes_per_area", 5, set()),
 ]
 

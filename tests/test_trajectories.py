@@ -18,7 +18,6 @@ from indoornav.floorplan import FloorPlan
 from indoornav.artifacts import read_parquet_metadata, read_png, sha256_file
 from indoornav.planning import ClearanceMap, Episode, PathPlanner, PlannerParams, PlanningError, seed_ompl
 from indoornav.trajectories import (
-    ExpertPolicy,
     TrajectoryParams,
     corridor_door_room_plan,
     generate_shard,
@@ -179,13 +178,18 @@ def test_failed_pair_is_kept(cdr_dir):
 
 
 def test_expert_policy_reaches_goal_from_near_the_path():
+    """The one expert (nav.expert.PathExpert, as DAgger and the evaluation use it) plans from
+    wherever it is first asked and reaches the goal, every step valid."""
+    from indoornav.nav.world import World
+
     plan = corridor_door_room_plan()
-    cm = ClearanceMap.from_floorplan(plan, RADIUS, 0.05)
+    world = World(plan, RADIUS, SPACE, 0.2)
+    cm = world.cmap
     goal = (6.8, 4.6)
-    expert = ExpertPolicy(cm, goal, SPACE, success_distance=0.2)
     rng = np.random.default_rng(0)
     starts = [(1.2, 4.6), (2.0, 2.6), (2.0, 1.3), (4.0, 1.2), (6.0, 1.4), (6.0, 3.0)]
     for sx, sy in starts:
+        expert = world.expert(goal)
         x, y = sx + rng.uniform(-0.15, 0.15), sy + rng.uniform(-0.15, 0.15)
         assert cm.is_valid(x, y)
         yaw = rng.uniform(-math.pi, math.pi)

@@ -42,9 +42,7 @@ from .planning import (
     PlannerParams,
     PlanningError,
     densify,
-    geodesic_distance_field,
     path_length,
-    resample_polyline,
     sample_pairs,
     seed_ompl,
     shortest_route,
@@ -195,105 +193,6 @@ def dense_path_table(path: np.ndarray, spacing: float) -> dict[str, np.ndarray]:
     yaw = np.concatenate([yaw, yaw[-1:]]) if len(yaw) else np.zeros(len(p))
     s = np.concatenate([[0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))]) if len(d) else np.zeros(len(p))
     return {"x": p[:, 0], "y": p[:, 1], "yaw": yaw, "s": s}
-
-
-# ----------------------------------------------------------------------------------------
-# Closed-loop expert from any pose
-# ----------------------------------------------------------------------------------------
-
-
-class ExpertPolicy:
-    """An expert usable from any pose (DAgger labels, the expert baseline in evaluation).
-
-    It descends a clearance-weighted geodesic field of the goal (cost factor
-    ``1 + clearance_weight * (preferred - clearance)_+ / preferred`` per cell, so it keeps off
-    walls), aims at the farthest point of the descent within ``lookahead`` that it sees, and
-    turns / moves forward like the path follower. STOP within ``success_distance``.
-    Deterministic and stateless: ``act(x, y, yaw)`` depends only on the pose.
-    """
-
-    def __init__(self, cmap: ClearanceMap, goal, action_space: ActionSpace | None = None,
-                 success_distance: float = 0.2, lookahead: float = 0.75,
-                 preferred_clearance: float = 0.5, clearance_weight: float = 2.0):
-        self.cmap = cmap
-        self.goal = (float(goal[0]), float(goal[1]))
-        self.space = action_space or ActionSpace()
-        self.success_distance = float(success_distance)
-        self.lookahead = float(lookahead)
-        pref = max(float(preferred_clearance), 1e-6)
-        cost = 1.0 + clearance_weight * np.maximum(pref - cmap.clearance, 0.0) / pref
-        self.field = geodesic_distance_field(cmap, self.goal, cost=cost,
-                                             cost_key=("clearance", pref, float(clearance_weight)))
-
-    def distance_to_go(self, x: float, y: float) -> float:
-        """Weighted field value at (x, y) (inf when unreachable)."""
-        r, c = self.cmap.plan.world_to_pixel(x, y)
-        if not self.cmap.plan.in_bounds(r, c):
-            return math.inf
-        return float(self.field[int(r), int(c)])
-
-    def _descent(self, x: float, y: float) -> list[tuple[float, float]]:
-        plan = self.cmap.plan
-        f = self.field
-        h, w = f.shape
-        r, c = (int(v) for v in plan.world_to_pixel(x, y))
-        if not plan.in_bounds(r, c) or not np.isfinite(f[r, c]):
-            nx, ny, r, c, _ = self.cmap.nearest_valid(x, y)
-            if not np.isfinite(f[r, c]):
-                return []
-        pts = []
-        n = int(math.ceil(self.lookahead / plan.resolution))
-        for _ in range(n):
-            best, br, bc = f[r, c], r, c
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < h and 0 <= cc < w and f[rr, cc] < best:
-                        best, br, bc = f[rr, cc], rr, cc
-            if (br, bc) == (r, c):
-                break
-            r, c = br, bc
-            px, py = plan.pixel_to_world(r, c)
-            pts.append((float(px), float(py)))
-        return pts
-
-    def act(self, x: float, y: float, yaw: float) -> int:
-        """The expert action at a pose.
-
-        Target bearing: toward the goal when it is within ``lookahead`` and in sight, else
-        toward the farthest visible point of the field's descent. Among the headings the
-        robot can reach by whole turns (yaw + k * turn) it picks the one nearest the bearing
-        whose FORWARD step is valid: FORWARD if that is the current heading, else one turn
-        toward it. The lattice of reachable headings does not change while turning, so the
-        choice does not flip between steps (no left-right dithering).
-        """
-        gx, gy = self.goal
-        dg = math.hypot(gx - x, gy - y)
-        if dg <= self.success_distance - 1e-3:
-            return STOP
-        cm = self.cmap
-        if dg <= self.lookahead and cm.motion_valid((x, y), (gx, gy)):
-            carrot = (gx, gy)
-        else:
-            trace = self._descent(x, y)
-            if not trace:
-                return STOP  # unreachable goal: nothing better to do
-            carrot = next((p for p in trace[::-1] if cm.motion_valid((x, y), p)), trace[0])
-        bearing = math.atan2(carrot[1] - y, carrot[0] - x)
-        turn = self.space.turn_angle
-        n = max(1, int(round(math.pi / turn)))
-        ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
-        step = self.space.forward_step
-        for k in ks:
-            h = yaw + k * turn
-            if abs(float(wrap_angle(h - bearing))) > 0.5 * math.pi:
-                break
-            if cm.motion_valid((x, y), (x + step * math.cos(h), y + step * math.sin(h))):
-                if k == 0:
-                    return MOVE_FORWARD
-                return TURN_LEFT if k > 0 else TURN_RIGHT
-        err = float(wrap_angle(bearing - yaw))
-        return TURN_LEFT if err >= 0 else TURN_RIGHT
 
 
 # ----------------------------------------------------------------------------------------

@@ -227,6 +227,7 @@ properties:
       batch_size: {type: integer, minimum: 1, default: 128, description: Frames per batch (frame-level models of earlier versions).}
       batch_episodes: {type: integer, minimum: 1, default: 16, description: Episodes per batch of the recurrent policies.}
       bptt: {type: integer, minimum: 1, default: 32, description: Steps of truncated back-propagation through time.}
+      action_weight_cap: {type: number, minimum: 1, default: 1.0, description: "Inverse-frequency weights of the expert actions, capped at this (1 - every step weighs alike)."}
       extra_synthetic_floors: {type: integer, minimum: 0, default: 0, description: "Seeded synthetic floors added to areas and learning.train_areas (the next free Area_<k> names)."}
       lr: {type: number, exclusiveMinimum: 0, default: 0.001}
       weight_decay: {type: number, minimum: 0, default: 0.00001}

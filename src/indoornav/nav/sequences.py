@@ -10,8 +10,10 @@ the one expert); DAgger adds the policy's own episodes, labelled by the same exp
 Training (:func:`train_sequences`): each epoch shuffles the episodes (seeded), batches
 ``batch_episodes`` of them, and runs the GRU over chunks of ``bptt`` steps, carrying the
 hidden state across chunks but not the gradient. The loss is the negative log of the
-probability mass on the tied expert actions (soft targets), weighted per expert action
-(inverse frequency, capped), plus an auxiliary behaviour loss.
+probability mass on the tied expert actions (soft targets), optionally weighted per expert
+action (inverse frequency capped at ``learning.action_weight_cap``; the default 1 weighs every
+step alike: capped at 10, DAgger's closed-loop success on the unseen Area_3 fell from 0.33 to
+0.0), plus an auxiliary behaviour loss.
 """
 
 from __future__ import annotations
@@ -276,7 +278,7 @@ def train_sequences(seqs: Sequences, out_dir: str | os.PathLike, mcfg: dict, lcf
     tr, va = split_episodes(seqs, float(lcfg["val_fraction"]), seed)
     if len(tr) == 0:
         raise L.LearningError("no training episodes after the validation split; lower learning.val_fraction")
-    aw_np = action_weights(seqs, tr)
+    aw_np = action_weights(seqs, tr, float(lcfg.get("action_weight_cap", 1.0)))
     aw = torch.from_numpy(aw_np).to(device)
     mcfg = dict(mcfg)
     if seqs.depth is not None:

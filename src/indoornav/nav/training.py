@@ -53,6 +53,7 @@ LEARNING_DEFAULTS: dict[str, Any] = {
     "weight_decay": 1e-5,
     "device": "auto",
     "num_threads": 0,
+    "action_weight_cap": 1.0,  # inverse-frequency action weights capped at this (1: every step alike)
 }
 
 
