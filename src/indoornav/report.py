@@ -23,6 +23,7 @@ def summary_table(summary_json, out_csv) -> str:
             for b in (m.get("by_geodesic") or {}):
                 if b not in bins:
                     bins.append(b)
+    bins.sort(key=lambda b: float(b.split("-")[0]))  # 1-3, 3-6, 6-12, 12-30 (json sorts them as text)
     head = ["block", "split", "policy", *METRICS] + [f"{k}_{b}m" for b in bins for k in ("success", "spl")]
     rows = [",".join(head)]
     splits = s.get("splits") or {}
