@@ -22,11 +22,11 @@ from ..actions import (
     apply_action,
 )
 from ..artifacts import derive_seed
-
-log = logging.getLogger(__name__)
 from .metrics import soft_spl, spl
 from .policies import Policy
 from .world import Episode, EvaluationError, World
+
+log = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------------------
