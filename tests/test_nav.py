@@ -22,7 +22,7 @@ from indoornav.nav.mapping import EgoMap, GridGraph, MapSpec
 from indoornav.nav.policies import MappingAgent, RecurrentNetPolicy
 from indoornav.nav.sequences import Sequences, train_sequences
 from indoornav.nav.training import add_maps, learning_config, model_config, samples_to_sequences
-from indoornav.planning import ClearanceMap, PathPlanner, PlannerParams, seed_ompl
+from indoornav.planning import PathPlanner, PlannerParams, seed_ompl
 from indoornav.rendering import CameraSpec
 from indoornav.trajectories import rollout_path
 

@@ -12,12 +12,11 @@ params are being rewritten; see :data:`LEARNING_TABLE`).
 from __future__ import annotations
 
 import copy
-import os
 from pathlib import Path
 
 import pytest
 
-from workflow_utils import ROOT, TINY, planned_jobs, write_config
+from workflow_utils import TINY, dry_run, planned_jobs, write_config
 
 LEARNING_RULES = {"train", "dagger", "evaluate", "eval_table"}
 _BUILTIN = (type(None), int, float, bool, str, complex, range, list, tuple, dict, set, frozenset, bytes, bytearray)
@@ -26,36 +25,21 @@ _BUILTIN = (type(None), int, float, bool, str, complex, range, list, tuple, dict
 def dag_jobs(workdir: Path, configfile: Path) -> dict[tuple, dict]:
     """Every job of the default target's DAG: its params as Snakemake records them, its input
     files, and the jobs it depends on."""
-    from snakemake.api import ConfigSettings, DAGSettings, OutputSettings, ResourceSettings, SnakemakeApi, StorageSettings
-    from snakemake.settings.enums import Quietness
 
     def key(job):
         return job.rule.name, tuple(sorted(job.wildcards_dict.items()))
 
-    Path(workdir).mkdir(parents=True, exist_ok=True)
-    cwd = os.getcwd()
-    try:
-        with SnakemakeApi(OutputSettings(quiet={Quietness.ALL})) as api:
-            wf = api.workflow(
-                snakefile=ROOT / "Snakefile",
-                workdir=Path(workdir),
-                config_settings=ConfigSettings(configfiles=[Path(configfile).resolve()]),
-                resource_settings=ResourceSettings(cores=2),
-                storage_settings=StorageSettings(),
-            )
-            dag_api = wf.dag(DAGSettings(targets=set()))
-            dag_api.execute_workflow(executor="dryrun")
-            dag = dag_api.workflow_api._workflow.dag
-            out = {}
-            for j in dag.jobs:
-                out[key(j)] = {
-                    "params": sorted(repr(v) for v in j.non_derived_params if isinstance(v, _BUILTIN)),
-                    "input": sorted(str(f) for f in j.input),
-                    "upstream": {key(d) for d in dag.dependencies[j]},
-                }
-    finally:
-        os.chdir(cwd)
-    return out
+    def visit(dag):
+        return {
+            key(j): {
+                "params": sorted(repr(v) for v in j.non_derived_params if isinstance(v, _BUILTIN)),
+                "input": sorted(str(f) for f in j.input),
+                "upstream": {key(d) for d in dag.dependencies[j]},
+            }
+            for j in dag.jobs
+        }
+
+    return dry_run(workdir, configfile, visit)
 
 
 def reruns(before: dict, after: dict) -> set[tuple]:

@@ -32,11 +32,12 @@ def write_config(path: Path, cfg: dict) -> Path:
     return path
 
 
-def planned_jobs(workdir: Path, configfile: Path, targets: list[str] | None = None) -> list[tuple[str, dict]]:
-    """(rule, wildcards) of every job a dry run plans, via snakemake's Python API."""
+def dry_run(workdir: Path, configfile: Path, visit, targets: list[str] | None = None):
+    """Build the DAG of a dry run through snakemake's Python API and return ``visit(dag)``."""
     from snakemake.api import ConfigSettings, DAGSettings, OutputSettings, ResourceSettings, SnakemakeApi, StorageSettings
     from snakemake.settings.enums import Quietness
 
+    Path(workdir).mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
     try:
         with SnakemakeApi(OutputSettings(quiet={Quietness.ALL})) as api:
@@ -49,10 +50,15 @@ def planned_jobs(workdir: Path, configfile: Path, targets: list[str] | None = No
             )
             dag_api = wf.dag(DAGSettings(targets=set(targets or [])))
             dag_api.execute_workflow(executor="dryrun")
-            dag = dag_api.workflow_api._workflow.dag
-            jobs = [(j.rule.name, dict(j.wildcards_dict)) for j in dag.jobs if dag.needrun(j)]
+            return visit(dag_api.workflow_api._workflow.dag)
     finally:
         os.chdir(cwd)
+
+
+def planned_jobs(workdir: Path, configfile: Path, targets: list[str] | None = None) -> list[tuple[str, dict]]:
+    """(rule, wildcards) of every job a dry run plans."""
+    jobs = dry_run(workdir, configfile,
+                   lambda dag: [(j.rule.name, dict(j.wildcards_dict)) for j in dag.jobs if dag.needrun(j)], targets)
     return sorted(jobs, key=lambda j: (j[0], sorted(j[1].items())))
 
 
