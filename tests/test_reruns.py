@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from workflow_utils import TINY, dry_run, planned_jobs, write_config
+from workflow_utils import ROOT, TINY, dry_run, planned_jobs, write_config
 
 LEARNING_RULES = {"train", "dagger", "evaluate", "eval_table"}
 _BUILTIN = (type(None), int, float, bool, str, complex, range, list, tuple, dict, set, frozenset, bytes, bytearray)
