@@ -306,6 +306,31 @@ class PathRecord:
     message: str = ""
 
 
+def plan_attempts(planner: PathPlanner, start, goal, geodesic: float, replan_ratio: float, max_attempts: int,
+                  route=None):
+    """The planning policy of the batch mode, and of the expert replanning from any state: up to
+    ``max_attempts`` runs (``iteration_limit`` and ``timeout`` retried, other failures final), the
+    shortest kept, stopping once length / geodesic <= ``replan_ratio``.
+    Returns (best PlanResult or None, last failure or None, planning seconds, attempts)."""
+    best = fail = None
+    total_time = 0.0
+    attempts = 0
+    for _ in range(max_attempts):
+        attempts += 1
+        res = planner.plan(start, goal, route=route)
+        total_time += res.plan_time_s
+        if res.status != "ok":
+            fail = res
+            if res.status not in ("timeout", "iteration_limit"):
+                break
+            continue
+        if best is None or path_length(res.path) < path_length(best.path):
+            best = res
+        if not (np.isfinite(geodesic) and geodesic > 0) or path_length(best.path) / geodesic <= replan_ratio:
+            break
+    return best, fail, total_time, attempts
+
+
 def plan_and_roll(planner: PathPlanner, episode: Episode, path_id: int, params: TrajectoryParams,
                   space: ActionSpace, success_distance: float) -> PathRecord:
     """Plan (up to max_attempts, shortest kept, replanning while length/geodesic > replan_ratio)
@@ -320,25 +345,9 @@ def plan_and_roll(planner: PathPlanner, episode: Episode, path_id: int, params: 
       the geodesic (the message gives the ratio); it is rolled out but is no demonstration;
     * ``rollout_failed``: the expert did not reach the goal along the path.
     """
-    best = None
-    fail = None
-    total_time = 0.0
-    attempts = 0
     geo = episode.geodesic_m
-    route = getattr(episode, "route", None)
-    for _ in range(params.max_attempts):
-        attempts += 1
-        res = planner.plan(episode.start, episode.goal, route=route)
-        total_time += res.plan_time_s
-        if res.status != "ok":
-            fail = res
-            if res.status not in ("timeout", "iteration_limit"):
-                break
-            continue
-        if best is None or path_length(res.path) < path_length(best.path):
-            best = res
-        if not (np.isfinite(geo) and geo > 0) or path_length(best.path) / geo <= params.replan_ratio:
-            break
+    best, fail, total_time, attempts = plan_attempts(planner, episode.start, episode.goal, geo, params.replan_ratio,
+                                                     params.max_attempts, getattr(episode, "route", None))
     if best is None:
         assert fail is not None
         msg = fail.message if attempts == 1 else f"{fail.message} (all {attempts} attempts failed)"

@@ -135,21 +135,16 @@ class PathExpert:
         return math.atan2(float(carrot[1]) - y, float(carrot[0]) - x)
 
     def _lattice(self, x: float, y: float, yaw: float, bearing: float) -> int:
-        turn = self.space.turn_angle
-        n = max(1, int(round(math.pi / turn)))
-        ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
         step = self.space.forward_step
         cm = self.cmap
-        for k in ks:
-            h = yaw + k * turn
-            if abs(float(wrap_angle(h - bearing))) > 0.5 * math.pi:
-                break
-            if cm.motion_valid((x, y), (x + step * math.cos(h), y + step * math.sin(h))):
-                if k == 0:
-                    return MOVE_FORWARD
-                return TURN_LEFT if k > 0 else TURN_RIGHT
-        err = float(wrap_angle(bearing - yaw))
-        return TURN_LEFT if err >= 0 else TURN_RIGHT
+
+        def forward_valid(h: float) -> bool:
+            return cm.motion_valid((x, y), (x + step * math.cos(h), y + step * math.sin(h)))
+
+        a = heading_choice(yaw, bearing, self.space.turn_angle, forward_valid, 0.5 * math.pi)
+        if a is None:
+            return TURN_LEFT if float(wrap_angle(bearing - yaw)) >= 0 else TURN_RIGHT
+        return a
 
     def act(self, x: float, y: float, yaw: float) -> int:
         """The expert action at a pose (Habitat ids)."""
@@ -160,14 +155,7 @@ class PathExpert:
 
     def action_set(self, x: float, y: float, yaw: float) -> np.ndarray:
         """(4,) bool: the action and the ones tied with it (bearing perturbed by +-tie_eps)."""
-        out = np.zeros(N_ACTIONS, bool)
-        b = self.bearing(float(x), float(y))
-        if b is None:
-            out[STOP] = True
-            return out
-        for d in (0.0, -self.tie_eps, self.tie_eps):
-            out[self._lattice(float(x), float(y), float(yaw), b + d)] = True
-        return out
+        return self.label(x, y, yaw)[1]
 
     def label(self, x: float, y: float, yaw: float) -> tuple[int, np.ndarray]:
         """(action, tie mask) at a pose, sharing the carrot computation."""
@@ -183,28 +171,26 @@ class PathExpert:
         return a, mask
 
 
+def heading_choice(yaw: float, bearing: float, turn: float, allowed: Callable[[float], bool],
+                   max_error: float = math.pi) -> int | None:
+    """The expert's heading rule: of the headings reachable by whole turns (yaw + k * turn), the
+    one nearest ``bearing`` (within ``max_error``) whose FORWARD is ``allowed``; FORWARD when it
+    is the current heading, else one turn toward it; None when there is none. The lattice of
+    reachable headings does not change while turning, so the choice never flips between steps."""
+    n = max(1, int(round(math.pi / turn)))
+    ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
+    for k in ks:
+        h = yaw + k * turn
+        if abs(float(wrap_angle(h - bearing))) > max_error:
+            break
+        if allowed(h):
+            return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)
+    return None
+
+
 def _segment_clear(cmap, p0, p1, extra: float) -> bool:
     """The segment keeps clearance >= required + extra (a stricter line of sight)."""
     n = max(1, int(math.ceil(math.hypot(p1[0] - p0[0], p1[1] - p0[1]) / cmap.resolution)))
     t = np.linspace(0.0, 1.0, n + 1)
     c = cmap.clearance_at(p0[0] + t * (p1[0] - p0[0]), p0[1] + t * (p1[1] - p0[1]))
     return bool(c.min() >= cmap.required_clearance + extra - 1e-9)
-
-
-def plan_path(planner, start, goal, geodesic: float | None, replan_ratio: float = 1.3, max_attempts: int = 3):
-    """The trajectory stage's planning policy: up to ``max_attempts`` RRT-Connect runs, the
-    shortest kept, stopping once length / geodesic <= ``replan_ratio``. Returns the path or None."""
-    from ..planning import path_length
-
-    best = None
-    for _ in range(int(max_attempts)):
-        res = planner.plan(start, goal)
-        if res.status != "ok":
-            if res.status != "timeout":
-                break
-            continue
-        if best is None or path_length(res.path) < path_length(best):
-            best = res.path
-        if not (geodesic and np.isfinite(geodesic) and geodesic > 0) or path_length(best) / geodesic <= replan_ratio:
-            break
-    return best

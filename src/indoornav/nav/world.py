@@ -327,7 +327,8 @@ class World:
         if self._pl is None:
             # The fallback stops a little inside the success radius, so its STOP always counts.
             return GreedyExpert(self, goal, self.space, stop_distance=0.75 * self.success_distance)
-        from .expert import PathExpert, plan_path
+        from ..trajectories import plan_attempts
+        from .expert import PathExpert
 
         gx, gy = float(goal[0]), float(goal[1])
         traj = self.trajectories or {}
@@ -335,7 +336,8 @@ class World:
         attempts = int(traj.get("max_attempts", 3))
 
         def replan(x, y):
-            return plan_path(self.planner(), (x, y), (gx, gy), self.geodesic(x, y, gx, gy), ratio, attempts)
+            best = plan_attempts(self.planner(), (x, y), (gx, gy), self.geodesic(x, y, gx, gy), ratio, attempts)[0]
+            return None if best is None else best.path
 
         lookahead = float(self.expert_options.get("lookahead", traj.get("lookahead_m", 0.6)))
         ex = PathExpert(self.cmap, (gx, gy), self.space, self.success_distance, lookahead, replan=replan)
