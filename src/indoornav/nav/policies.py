@@ -17,6 +17,7 @@ import numpy as np
 
 from ..actions import MOVE_FORWARD, N_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT, wrap_angle
 from ..artifacts import derive_seed
+from .expert import heading_choice
 from .mapping import EgoMap, MapSpec
 
 
@@ -42,18 +43,25 @@ def point_goal(x, y, yaw, gx, gy):
 
 
 def lattice_action(yaw: float, bearing: float, turn: float, blocked: Sequence[float] = (), half: float | None = None) -> int:
-    """The expert's heading rule: of the headings reachable by whole turns, the one nearest the
-    bearing that is not known blocked (a FORWARD there collided); FORWARD when it is the current
-    heading, else one turn toward it."""
-    n = max(1, int(round(math.pi / turn)))
+    """The expert's heading rule (:func:`indoornav.nav.expert.heading_choice`) on what the robot
+    knows: a heading is allowed unless a FORWARD there just collided (``blocked``)."""
     half = 0.5 * turn + 1e-6 if half is None else half
-    ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
-    for k in ks:
-        h = yaw + k * turn
-        if any(abs(float(wrap_angle(h - b))) < half for b in blocked):
-            continue
-        return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)
-    return TURN_LEFT
+    a = heading_choice(yaw, bearing, turn, lambda h: not any(abs(float(wrap_angle(h - b))) < half for b in blocked))
+    return TURN_LEFT if a is None else a
+
+
+def map_step(m: EgoMap, memory: "CollisionMemory", i: int, bumped: bool, depth, pose, forward_step: float,
+             lookahead: float, turn: float, features: bool = True):
+    """One step of the robot's own map, the same online and when replaying demonstrations: a
+    blocked FORWARD marks the cells ahead, the depth frame goes in, then the egocentric features
+    (when ``features``), the planner's short-term goal and the action its heading rule proposes."""
+    if bumped:
+        m.collision(memory.last[i], forward_step)
+    m.integrate(depth, pose)
+    f = m.features(pose) if features else None
+    sg = m.subgoal(pose, lookahead)
+    pa = lattice_action(float(pose[2]), float(pose[2]) + sg[1], turn, memory.blocked[i], memory.half)
+    return f, sg, pa
 
 
 class CollisionMemory:
@@ -165,15 +173,11 @@ class RecurrentNetPolicy(Policy):
         if self.maps is not None:
             feats, sub, pa = [], [], []
             for k, i in enumerate(idx):
-                m = self.maps[int(i)]
-                if bumped[k]:
-                    m.collision(self.memory.last[int(i)][:3], self.step_len)
-                m.integrate(depth[k], poses[k])
-                feats.append(m.features(poses[k]))
-                sg = m.subgoal(poses[k], self.lookahead)
+                f, sg, a = map_step(self.maps[int(i)], self.memory, int(i), bumped[k], depth[k], poses[k],
+                                    self.step_len, self.lookahead, self.turn)
+                feats.append(f)
                 sub.append(sg)
-                pa.append(lattice_action(float(poses[k][2]), float(poses[k][2]) + sg[1], self.turn,
-                                         self.memory.blocked[int(i)], self.memory.half))
+                pa.append(a)
             arrs["egomap"] = np.stack(feats)[:, None]
             arrs["subgoal"] = np.asarray(sub, np.float64)[:, None]
             arrs["plan_action"] = np.asarray(pa, np.int64)[:, None]
@@ -229,16 +233,12 @@ class MappingAgent(Policy):
         for k, i in enumerate(idx):
             i = int(i)
             x, y, yaw = (float(v) for v in poses[k])
-            m = self.maps[i]
-            if self.memory.observe(i, poses[k], int(prev_action[k])):
-                m.collision(self.memory.last[i][:3], space.forward_step)
-            m.integrate(depth[k], poses[k])
+            bumped = self.memory.observe(i, poses[k], int(prev_action[k]))
+            _, _, a = map_step(self.maps[i], self.memory, i, bumped, depth[k], poses[k], space.forward_step,
+                               self.lookahead, space.turn_angle, features=False)
             e = self.episodes[i]
             if math.hypot(e.goal_x - x, e.goal_y - y) <= self.world.success_distance - 1e-3:
                 a = STOP
-            else:
-                bearing = yaw + m.subgoal(poses[k], self.lookahead)[1]
-                a = lattice_action(yaw, bearing, space.turn_angle, self.memory.blocked[i], self.memory.half)
             self.memory.remember(i, poses[k])
             out[k] = a
         return out

@@ -186,38 +186,29 @@ def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahea
     """Fill ``seqs.egomap`` by replaying each episode's depth frames and poses into a fresh
     :class:`EgoMap`, exactly as the policy builds it online (goal from the last pose + point goal)."""
     from .mapping import EgoMap
-
-    from .policies import lattice_action
+    from .policies import CollisionMemory, map_step
 
     graphs: dict = {}
     feats, sub, pa = [], [], []
     for e in range(seqs.n_episodes):
         sl = seqs.episode(e)
-        pose = seqs.pose[sl]
+        pose, prev = seqs.pose[sl], seqs.prev_action[sl]
         rho, phi = seqs.goal[sl][0]
         x, y, yaw = pose[0]
         goal = (x + rho * math.cos(yaw + phi), y + rho * math.sin(yaw + phi))
         m = EgoMap(spec, (x, y), goal, camera, graph_cache=graphs)
-        prev = bumped = None
-        blocked: list[float] = []
+        memory = CollisionMemory(1, turn)
         for j in range(len(pose)):
-            if prev is not None and seqs.prev_action[sl][j] == 1 and np.allclose(pose[j, :2], prev[:2]):
-                m.collision(prev, forward_step)
-                blocked.append(float(prev[2]))
-                bumped = prev
-            m.integrate(seqs.depth[sl][j], pose[j])
-            feats.append(m.features(pose[j]))
-            sg = m.subgoal(pose[j], lookahead)
+            bumped = memory.observe(0, pose[j], int(prev[j]))
+            f, sg, a = map_step(m, memory, 0, bumped, seqs.depth[sl][j], pose[j], forward_step, lookahead, turn)
+            memory.remember(0, pose[j])
+            feats.append(f)
             sub.append(sg)
-            if bumped is not None and not np.allclose(pose[j, :2], bumped[:2]):
-                blocked = []
-            pa.append(lattice_action(float(pose[j, 2]), float(pose[j, 2]) + sg[1], turn, blocked))
-            prev = pose[j]
+            pa.append(a)
     seqs.egomap = np.stack(feats) if feats else None
     seqs.subgoal = np.asarray(sub, np.float64).reshape(-1, 2)
     seqs.plan_action = np.asarray(pa, np.int64)
     return seqs
-
 
 
 def train_stage(frames, plans: dict[str, dict], checkpoint_path, model_cfg: dict, learning_cfg: dict, config: dict,
