@@ -5,8 +5,13 @@ episode's start and goal (the robot knows both: PointNav's GPS+compass; it does 
 building). Each depth frame is back-projected with the camera intrinsics and the pose:
 points between ``obstacle_min_z`` above the floor and the robot's height mark their cell
 *occupied*, floor points mark theirs *explored* (free). A FORWARD that did not move the robot
-(a collision, known from the unchanged GPS reading) marks the cells ahead as occupied.
+(a collision, known from the unchanged GPS reading) marks the cell just ahead as *bumped*.
 Unknown cells count as free for planning (optimistic, as in CMP and Active Neural SLAM).
+
+When the goal cannot be reached on the map with the full inflation (a door half closed by an
+open leaf, a gap narrowed by noisy wall points, a bump marked in a doorway), the planner
+relaxes: it plans again with the inflation one cell smaller, down to one cell, and at last
+without the bumps. Only when even that map has no route does it head for the point goal.
 
 :meth:`EgoMap.cost_to_go` is the geodesic distance (metres) to the goal over the map with
 occupied cells inflated by the robot radius (8-connected Dijkstra, SciPy's csgraph).
@@ -114,6 +119,8 @@ class EgoMap:
         self.x0, self.y1 = float(lo[0]), float(lo[1] + H * c)  # top-left corner: row 0 is the top (max y)
         self.shape = (H, W)
         self.occupied = np.zeros((H, W), bool)
+        self.bumps = np.zeros((H, W), bool)  # cells ahead of blocked FORWARDs
+        self.level = 0  # relaxation of the current plan (0: full inflation with bumps)
         self.explored = np.zeros((H, W), bool)
         self.goal = (float(goal_xy[0]), float(goal_xy[1]))
         self.camera = camera
@@ -156,7 +163,7 @@ class EgoMap:
         r, c = r[ok], c[ok]
         new = bool((~grid[r, c]).any()) if len(r) else False
         grid[r, c] = True
-        if new and grid is self.occupied:
+        if new and grid is not self.explored:
             self._version += 1
         return new
 
@@ -181,29 +188,39 @@ class EgoMap:
         self.steps += 1
 
     def collision(self, pose, step: float) -> None:
-        """A FORWARD from ``pose`` was blocked: the cells just ahead hold an obstacle."""
+        """A FORWARD from ``pose`` was blocked: something lies just ahead. The cell one step
+        plus half the radius ahead is marked (one cell, not a line across: a bump on a door
+        frame must not close the doorway on the map)."""
         x, y, yaw = (float(v) for v in pose)
         d = step + self.spec.radius * 0.5
-        ts = np.linspace(-0.15, 0.15, 5)
-        px = x + d * math.cos(yaw) - ts * math.sin(yaw)
-        py = y + d * math.sin(yaw) + ts * math.cos(yaw)
-        if self._mark(self.occupied, px, py):
+        px = np.array([x + d * math.cos(yaw)])
+        py = np.array([y + d * math.sin(yaw)])
+        if self._mark(self.bumps, px, py):
             self._dirty = True
             self._cost_step = -10**9  # replan at once: the way ahead is blocked
 
     # -- planning ----------------------------------------------------------------------
-    def traversable(self) -> np.ndarray:
-        if self._trav is not None and self._trav_version == self._version:
+    def levels(self) -> list[tuple[int, bool]]:
+        """The relaxations tried in turn: (inflation in cells, with bumps)."""
+        k = int(math.ceil(self.spec.radius / self.spec.cell))
+        return [(j, True) for j in range(k, 0, -1)] + [(1, False)]
+
+    def traversable(self, level: int | None = None) -> np.ndarray:
+        """Cells the robot may plan through at a relaxation level (default: the current plan's)."""
+        level = self.level if level is None else int(level)
+        key = (self._version, level)
+        if self._trav is not None and self._trav_version == key:
             return self._trav
         import cv2
 
-        k = int(math.ceil(self.spec.radius / self.spec.cell))
+        k, with_bumps = self.levels()[level]
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
-        infl = cv2.dilate(self.occupied.astype(np.uint8), ker) > 0
+        obst = self.occupied | self.bumps if with_bumps else self.occupied
+        infl = cv2.dilate(obst.astype(np.uint8), ker) > 0
         free = ~infl
         gr, gc = self._goal_rc
         free[max(0, gr - 1) : gr + 2, max(0, gc - 1) : gc + 2] = True
-        self._trav, self._trav_version = free, self._version
+        self._trav, self._trav_version = free, key
         return free
 
     def cost_to_go(self, xy=None, force: bool = False) -> np.ndarray:
@@ -223,25 +240,37 @@ class EgoMap:
             if not need and xy is not None:
                 need = self._route_blocked(float(xy[0]), float(xy[1]))
         if need:
-            p = self.spec.plan_pool
-            free = self.traversable()
             H, W = self.shape
-            if xy is not None:  # the robot's own cell is free, whatever the inflation says
+            rc = None
+            if xy is not None:
                 r, c = (int(v) for v in self.cell_of(float(xy[0]), float(xy[1])))
-                free = free.copy()
-                free[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2] = True
-            fine = free
-            if p > 1:
-                free = free.reshape(H // p, p, W // p, p).any(axis=(1, 3))
-            gr, gc = self._goal_rc
-            gr, gc = gr // p, gc // p
-            free[gr, gc] = True
-            d = self._graph.distances(free, gr * (W // p) + gc)
-            self._cost = _refine(d, p, self.spec.cell, fine) if p > 1 else d
+                rc = (r, c) if 0 <= r < H and 0 <= c < W else None
+            for level in range(len(self.levels())):
+                cost = self._plan(level, rc)
+                if rc is None or np.isfinite(cost[rc]):
+                    break
+            self._cost, self.level = cost, level
             self._cost_step = self.steps
             self._dirty = False
             self.replans = getattr(self, "replans", 0) + 1
         return self._cost
+
+    def _plan(self, level: int, rc) -> np.ndarray:
+        p = self.spec.plan_pool
+        free = self.traversable(level)
+        H, W = self.shape
+        if rc is not None:  # the robot's own cell is free, whatever the inflation says
+            r, c = rc
+            free = free.copy()
+            free[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2] = True
+        fine = free
+        if p > 1:
+            free = free.reshape(H // p, p, W // p, p).any(axis=(1, 3))
+        gr, gc = self._goal_rc
+        gr, gc = gr // p, gc // p
+        free[gr, gc] = True
+        d = self._graph.distances(free, gr * (W // p) + gc)
+        return _refine(d, p, self.spec.cell, fine) if p > 1 else d
 
     def descent(self, x: float, y: float, n: int) -> list[tuple[int, int]]:
         """Up to ``n`` cells of steepest descent of the cached cost-to-go from (x, y)."""
@@ -347,7 +376,7 @@ class EgoMap:
             rel = np.ones(self.shape)
         goal = np.zeros(self.shape, np.float32)
         out = []
-        base = np.stack([self.occupied.astype(np.float32), self.explored.astype(np.float32), goal,
+        base = np.stack([(self.occupied | self.bumps).astype(np.float32), self.explored.astype(np.float32), goal,
                          ((rel + 1.0) * 0.5).astype(np.float32)], axis=-1)
         for s in sp.scales:
             cell = sp.cell * s
