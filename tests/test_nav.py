@@ -128,6 +128,68 @@ def test_cost_to_go_on_a_known_map_is_the_geodesic(world, renderer):
     assert abs(v - g) <= 0.1 * g
 
 
+def test_planner_relaxes_the_inflation_through_a_narrow_door():
+    """A 0.9 m doorway with a stray point in its middle (a door leaf's edge, scan noise) is
+    closed by the full inflation but planned through with less; with the door shut the goal
+    stays unreachable at every level."""
+    spec = MapSpec(radius=0.23)
+    m = EgoMap(spec, (1.0, 1.0), (5.0, 1.0), CAM)
+    r, c = m.cell_of(np.array([3.0]), np.array([1.0]))
+    wall_c = int(c[0])
+    rows = np.arange(m.shape[0])
+    door = np.abs(rows - int(r[0])) <= 4  # 9 cells = 0.9 m
+    m.occupied[~door, wall_c] = True
+    m.occupied[int(r[0]), wall_c] = True
+    m._version += 1
+    assert not np.isfinite(m._plan(0, m.cell_of(1.0, 1.0))[m.cell_of(1.0, 1.0)])  # closed at full inflation
+    v = m.value_at(1.0, 1.0)
+    assert m.level > 0 and abs(v - 4.0) <= 0.5  # relaxed: straight through the doorway
+    dist, bearing = m.subgoal((1.0, 1.0, 0.0))
+    assert abs(bearing) < 0.3 and dist >= 0.6
+    m.occupied[:, wall_c] = True  # the door shut
+    m._version += 1
+    assert not np.isfinite(m.cost_to_go((1.0, 1.0), force=True)[m.cell_of(1.0, 1.0)])
+    assert m.level == len(m.levels()) - 1
+
+
+def test_model_target_is_validated():
+    from indoornav.learning import LearningError
+
+    assert model_config({"type": "map_gru"})["target"] == "subgoal"
+    assert model_config({"type": "cnn_gru"})["target"] == "goal"
+    assert model_config({"type": "map_gru", "target": "goal"})["target"] == "goal"
+    with pytest.raises(LearningError, match=r"models.m.target = subgoal needs type map_gru"):
+        model_config({"type": "cnn_gru", "target": "subgoal"}, "models.m")
+    with pytest.raises(LearningError, match=r"models.m.target = 'waypoint'"):
+        model_config({"type": "map_gru", "target": "waypoint"}, "models.m")
+
+
+def test_a_bump_marks_one_cell_not_the_doorway():
+    m = EgoMap(MapSpec(), (1.0, 1.0), (5.0, 1.0), CAM)
+    m.collision((2.5, 1.0, 0.0), 0.25)
+    assert m.bumps.sum() == 1 and not m.occupied.any()
+    r, c = np.argwhere(m.bumps)[0]
+    assert abs(m.x0 + (c + 0.5) * 0.1 - (2.5 + 0.25 + 0.115)) <= 0.1
+    assert np.isfinite(m.value_at(1.0, 1.0))  # one cell does not cut the way
+
+
+def test_subgoal_labels_follow_the_short_term_goal(world):
+    """The one expert aimed at a short-term goal: FORWARD toward a goal ahead, a turn toward one
+    behind or to the side, STOP kept where the point-goal expert stops; turning round the
+    divider it does not see (the straight line through the wall is not taken)."""
+    from indoornav.nav.training import subgoal_labels
+
+    poses = np.array([[2.0, 3.0, 0.0], [2.0, 3.0, 0.0], [2.0, 3.0, 0.0], [2.0, 3.0, 0.0]])
+    sub = np.array([[1.5, 0.0], [1.5, math.pi], [1.5, 1.2], [1.5, 0.0]])
+    stop = np.array([False, False, False, True])
+    act, ties = subgoal_labels(world.cmap, poses, sub, stop, SPACE)
+    assert list(act) == [MOVE_FORWARD, act[1], TURN_LEFT, STOP]
+    assert act[1] in (TURN_LEFT, TURN_RIGHT) and ties[np.arange(4), act].all()
+    # facing the divider at x = 4 m off the doorway, a subgoal beyond it: no FORWARD into the wall
+    a, _ = subgoal_labels(world.cmap, np.array([[3.55, 1.0, 0.0]]), np.array([[1.5, 0.0]]), np.array([False]), SPACE)
+    assert a[0] != MOVE_FORWARD
+
+
 def test_classical_mapping_agent_reaches_goals_through_the_door(world, renderer):
     eps = world.sample_episodes(6, 21, 3.0, 30.0)
     ro = simulate(world, eps, MappingAgent(CAM, {"radius": 0.18}), 0, renderer, 300)

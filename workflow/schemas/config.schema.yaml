@@ -192,6 +192,7 @@ properties:
         type: {type: string, enum: [cnn_gru, map_gru], default: cnn_gru, description: "cnn_gru - depth CNN + point goal + previous action -> GRU; map_gru - egocentric occupancy / explored / goal / cost-to-go map from depth and pose at two scales -> CNN -> GRU (in the spirit of CMP)."}
         modalities: {type: array, items: {type: string, enum: [depth]}, minItems: 1, default: [depth], description: Image inputs (depth; the map of map_gru is built from depth).}
         use_depth: {type: boolean, default: false, description: "map_gru - also encode the depth frame."}
+        target: {type: [string, "null"], enum: [goal, subgoal, null], default: null, description: "What the expert's labels aim at - goal (the point goal) or subgoal (the short-term goal of the map planner, map_gru only); null - subgoal for map_gru, goal for cnn_gru."}
         encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Depth CNN, one stride-2 convolution per entry.}
         map_encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Map CNN, one stride-2 convolution per entry.}
         hidden: {type: integer, minimum: 1, default: 128, description: Width of the embeddings and of the GRU state.}

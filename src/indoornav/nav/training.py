@@ -24,7 +24,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..actions import ActionSpace
+from ..actions import N_ACTIONS, STOP, ActionSpace
 from ..artifacts import derive_seed
 from .sequences import IGNORE, SequenceBuilder, Sequences, train_sequences
 
@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 
 MODEL_DEFAULTS: dict[str, Any] = {
     "type": "cnn_gru",  # cnn_gru (depth) or map_gru (egocentric map)
+    "target": None,  # what the labels aim at: goal (the point goal) or subgoal (the map planner's short-term goal); None: by type
     "use_depth": False,  # map_gru: also encode the depth frame
     "use_prev_action": True,  # feed the previous action (imitation learns to copy it: see config/README)
     "encoder_channels": [32, 64, 64],
@@ -68,6 +69,12 @@ def model_config(cfg: dict | None, where: str = "models.<name>") -> dict[str, An
     out["map"].update(m)
     if out["type"] not in ("cnn_gru", "map_gru"):
         raise LearningError(f"{where}.type = {out['type']!r}: expected cnn_gru or map_gru")
+    if out["target"] is None:
+        out["target"] = "subgoal" if out["type"] == "map_gru" else "goal"
+    if out["target"] not in ("goal", "subgoal"):
+        raise LearningError(f"{where}.target = {out['target']!r}: expected goal or subgoal")
+    if out["target"] == "subgoal" and out["type"] != "map_gru":
+        raise LearningError(f"{where}.target = subgoal needs type map_gru (only it has a map planner); use target: goal")
     out["inputs"] = ["depth"] if out["type"] == "cnn_gru" else (["egomap", "depth"] if out["use_depth"] else ["egomap"])
     out["modalities"] = ["depth"]
     for key in ("hidden",):
@@ -176,9 +183,47 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
     seqs = b.build()
     if spec is not None:
         add_maps(seqs, spec, camera, space.forward_step, lookahead, space.turn_angle)
+        stats["plan_action_agreement_goal"] = float(seqs.ties[np.arange(len(seqs)), seqs.plan_action].mean())
+        if mcfg.get("target") == "subgoal":
+            for e in range(seqs.n_episodes):
+                sl = seqs.episode(e)
+                act, ties = subgoal_labels(cmaps[str(seqs.area[e])], seqs.pose[sl], seqs.subgoal[sl],
+                                           seqs.action[sl] == STOP, space, lookahead)
+                seqs.action[sl], seqs.ties[sl] = act, ties
+            stats["plan_action_agreement"] = float(seqs.ties[np.arange(len(seqs)), seqs.plan_action].mean())
+            log.info("subgoal labels: the map planner's action is among them at %.3f of the steps (%.3f for the "
+                     "point-goal labels)", stats["plan_action_agreement"], stats["plan_action_agreement_goal"])
     if "depth" not in mcfg["inputs"]:
         seqs.depth = None
     return seqs, stats
+
+
+def subgoal_labels(cmap, poses: np.ndarray, subgoals: np.ndarray, stop: np.ndarray, space: ActionSpace,
+                   lookahead: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+    """The one expert aimed at the map planner's short-term goal: (actions, tie masks).
+
+    ``subgoals`` are the (distance, bearing) of the short-term goal of the robot's own map at
+    each pose (:meth:`EgoMap.subgoal`); the expert (:class:`PathExpert`, on the true map of the
+    area) follows the straight plan to that point, so it steers round what the robot's map has
+    not seen yet but leaves the choice of route to the planner, which sees only what the robot
+    saw. ``stop``: steps where the point-goal expert calls STOP (within the success distance),
+    kept as STOP. This is the division of labour of Active Neural SLAM (a planner on the
+    built map, a learned local policy to its short-term goal)."""
+    from .expert import PathExpert
+
+    n = len(poses)
+    act = np.full(n, STOP, np.int64)
+    ties = np.zeros((n, N_ACTIONS), bool)
+    ties[:, STOP] = True
+    for j in range(n):
+        if stop[j]:
+            continue
+        x, y, yaw = (float(v) for v in poses[j])
+        rho, phi = (float(v) for v in subgoals[j])
+        sx, sy = x + rho * math.cos(yaw + phi), y + rho * math.sin(yaw + phi)
+        ex = PathExpert(cmap, (sx, sy), space, 0.0, lookahead, path=np.array([[x, y], [sx, sy]]))
+        act[j], ties[j] = ex.label(x, y, yaw)
+    return act, ties
 
 
 def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahead: float = 0.6,
@@ -313,6 +358,10 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
             s = ro.samples
             if "depth" not in mcfg["inputs"]:
                 s["depth"] = None
+            if mcfg.get("target") == "subgoal":
+                poses = np.stack([s["x"], s["y"], s["yaw"]], 1)
+                s["action"], s["ties"] = subgoal_labels(w.cmap, poses, s["subgoal"], s["action"] == STOP, w.space,
+                                                        float((config.get("trajectories") or {}).get("lookahead_m", 0.6)))
             parts.append(samples_to_sequences(s, area, f"dagger{rnd}"))
             succ += [r["success"] for r in ro.records]
         new = Sequences.concatenate(parts)
