@@ -178,10 +178,15 @@ def heading_choice(yaw: float, bearing: float, turn: float, allowed: Callable[[f
     is the current heading, else one turn toward it; None when there is none. The lattice of
     reachable headings does not change while turning, so the choice never flips between steps."""
     n = max(1, int(round(math.pi / turn)))
-    ks = sorted(range(-n, n + 1), key=lambda k: (abs(float(wrap_angle(yaw + k * turn - bearing))), abs(k), k))
+    two_pi = 2.0 * math.pi
+
+    def err(k: int) -> float:  # |wrap_angle(yaw + k turn - bearing)| in plain floats (same arithmetic, 10x faster)
+        return abs((yaw + k * turn - bearing + math.pi) % two_pi - math.pi)
+
+    ks = sorted(range(-n, n + 1), key=lambda k: (err(k), abs(k), k))
     for k in ks:
         h = yaw + k * turn
-        if abs(float(wrap_angle(h - bearing))) > max_error:
+        if err(k) > max_error:
             break
         if allowed(h):
             return MOVE_FORWARD if k == 0 else (TURN_LEFT if k > 0 else TURN_RIGHT)

@@ -369,14 +369,26 @@ class EgoMap:
         cost = self.cost_to_go((x, y))
         here = self.value_at(x, y)
         span = 0.5 * sp.size * sp.cell * max(sp.scales)
+        # only the window the largest crop can reach (aligned to the coarsest pooling, so the
+        # pooled cells are the same as on the whole map): the crops equal those of the whole map
+        q = max(sp.scales)
+        reach = int(math.ceil(span * math.sqrt(2.0) / sp.cell)) + 2 * q
+        r, c = (int(v) for v in self.cell_of(x, y))
+        H, W = self.shape
+        r0, c0 = max(0, (r - reach) // q * q), max(0, (c - reach) // q * q)
+        r1, c1 = min(H, -(-(r + reach + 1) // q) * q), min(W, -(-(c + reach + 1) // q) * q)
+        if r1 <= r0 or c1 <= c0:  # the robot is far off the canvas: nothing of the map in view
+            r0, c0, r1, c1 = 0, 0, q, q
+        cost = cost[r0:r1, c0:c1]
         if np.isfinite(here):
             rel = np.clip((cost - here) / span, -1.0, 1.0)
             rel = np.where(np.isfinite(cost), rel, 1.0)
         else:
-            rel = np.ones(self.shape)
-        goal = np.zeros(self.shape, np.float32)
+            rel = np.ones(cost.shape)
+        goal = np.zeros(cost.shape, np.float32)
         out = []
-        base = np.stack([(self.occupied | self.bumps).astype(np.float32), self.explored.astype(np.float32), goal,
+        occ = self.occupied[r0:r1, c0:c1] | self.bumps[r0:r1, c0:c1]
+        base = np.stack([occ.astype(np.float32), self.explored[r0:r1, c0:c1].astype(np.float32), goal,
                          ((rel + 1.0) * 0.5).astype(np.float32)], axis=-1)
         for s in sp.scales:
             cell = sp.cell * s
@@ -388,8 +400,8 @@ class EgoMap:
             m = 0.5 * (sp.size - 1)
             k = cell / c
             M = np.array([
-                [k * rx, -k * fx, (x - self.x0) / c - 0.5 - k * rx * m + k * fx * m],
-                [-k * ry, k * fy, (self.y1 - y) / c - 0.5 + k * ry * m - k * fy * m],
+                [k * rx, -k * fx, (x - self.x0) / c - 0.5 - k * rx * m + k * fx * m - c0],
+                [-k * ry, k * fy, (self.y1 - y) / c - 0.5 + k * ry * m - k * fy * m - r0],
             ], np.float64)
             flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             if s == 1:
@@ -440,10 +452,10 @@ def _refine(coarse: np.ndarray, p: int, cell: float, fine_free: np.ndarray) -> n
 def _pool(a: np.ndarray, s: int) -> np.ndarray:
     """Pool (H, W, C) by s: max for occupied, explored and goal, min for the cost channel."""
     H, W, C = a.shape
-    b = a.reshape(H // s, s, W // s, s, C)
-    out = b.max(axis=(1, 3))
-    out[..., 3] = b[..., 3].min(axis=(1, 3))
-    return np.ascontiguousarray(out)
+    rows = a.reshape(H // s, s, W, C)  # reduce the rows first: contiguous blocks, 4x faster than axis=(1, 3)
+    out = rows.max(axis=1).reshape(H // s, W // s, s, C).max(axis=2)
+    out[..., 3] = rows[..., 3].min(axis=1).reshape(H // s, W // s, s).min(axis=2)
+    return out
 
 
 def camera_from_dataset(dcfg: dict, robot: dict | None):
