@@ -190,6 +190,26 @@ def test_subgoal_labels_follow_the_short_term_goal(world):
     assert a[0] != MOVE_FORWARD
 
 
+def test_simulate_labels_and_mixes_with_a_given_labeller(world, renderer):
+    """DAgger's labeller replaces the point-goal expert: its labels are stored and, with beta 1,
+    its actions are the ones executed."""
+    eps = world.sample_episodes(2, 3, 2.0, 30.0)
+    calls = []
+
+    def labeler(idx, poses):
+        calls.append(len(idx))
+        a = np.full(len(idx), TURN_LEFT, np.int64)
+        m = np.zeros((len(idx), 4), bool)
+        m[:, TURN_LEFT] = True
+        return a, m
+
+    ro = simulate(world, eps, MappingAgent(CAM, {"radius": 0.18}), 0, renderer, 12, label_expert=True, beta=1.0,
+                  labeler=labeler)
+    assert sum(calls) == len(ro.samples["action"]) == 24
+    assert (ro.samples["action"] == TURN_LEFT).all() and ro.samples["ties"][:, TURN_LEFT].all()
+    assert all((a == TURN_LEFT).all() for a in ro.actions)
+
+
 def test_classical_mapping_agent_reaches_goals_through_the_door(world, renderer):
     eps = world.sample_episodes(6, 21, 3.0, 30.0)
     ro = simulate(world, eps, MappingAgent(CAM, {"radius": 0.18}), 0, renderer, 300)

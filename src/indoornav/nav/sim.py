@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -70,17 +70,21 @@ def simulate(
     label_expert: bool = False,
     beta: float = 0.0,
     record_modalities: Sequence[str] = (),
+    labeler: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Rollout:
     """Run all episodes in lock-step (one batched render + policy call per step).
 
     ``label_expert``: also query the expert at every visited state and return the samples
     (pose, goal, previous action, expert action, observations) for DAgger; with ``beta`` > 0
     the expert's action is executed instead of the policy's with probability ``beta``.
+    ``labeler(idx, poses) -> (actions, tie masks)``, called after the policy's ``act`` of the
+    step, replaces the point-goal expert as the labeller (and as the mixture's expert).
     """
     n = len(episodes)
     space = world.space
     policy.reset(world, episodes, seed)
-    experts = [world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in episodes] if label_expert else None
+    experts = ([world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in episodes]
+               if label_expert and labeler is None else None)
     mix_rng = np.random.default_rng(derive_seed(seed, "dagger_mix"))
     poses = np.array([[e.start_x, e.start_y, e.start_yaw] for e in episodes], np.float64).reshape(n, 3)
     prev = np.full(n, -1, np.int64)
@@ -107,10 +111,15 @@ def simulate(
         obs = observe(renderer, poses[idx], mods) if need_obs else None
         a = np.asarray(policy.act(idx, poses[idx], prev[idx], obs), np.int64)
         if label_expert:
-            labels = [_label(experts[i], poses[i]) for i in idx]
-            ea = np.array([lab[0] for lab in labels], np.int64)
+            if labeler is not None:
+                ea, tie_masks = labeler(idx, poses[idx])
+                ea = np.asarray(ea, np.int64)
+            else:
+                labels = [_label(experts[i], poses[i]) for i in idx]
+                ea = np.array([lab[0] for lab in labels], np.int64)
+                tie_masks = [lab[1] for lab in labels]
             for k, i in enumerate(idx):
-                samples["ties"].append(labels[k][1])
+                samples["ties"].append(tie_masks[k])
                 samples["episode"].append(int(i))
                 samples["step"].append(t)
                 samples["x"].append(poses[i, 0])

@@ -285,6 +285,23 @@ def train_stage(frames, plans: dict[str, dict], checkpoint_path, model_cfg: dict
 # ----------------------------------------------------------------------------------------
 
 
+def _subgoal_labeler(pol, world, episodes, lookahead: float):
+    """DAgger's labeller for ``target: subgoal``: the one expert aimed at the short-term goal the
+    policy's own map gave at this step (``pol.last_inputs``), STOP within the success distance
+    of the point goal; the mixture executes this expert's action too, so a rollout never mixes
+    two routes (the point-goal expert's, which knows the building, and the planner's)."""
+    from .policies import point_goal
+
+    def label(idx, poses):
+        gx = np.array([episodes[i].goal_x for i in idx])
+        gy = np.array([episodes[i].goal_y for i in idx])
+        rho, _ = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], gx, gy)
+        stop = rho <= world.success_distance - 1e-3
+        return subgoal_labels(world.cmap, poses, pol.last_inputs["subgoal"], stop, world.space, lookahead)
+
+    return label
+
+
 def samples_to_sequences(samples: dict, area: str, tag: str) -> Sequences:
     from .policies import point_goal
 
@@ -330,6 +347,7 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
     robot = config.get("robot") or {}
     margin = float((config.get("trajectories") or {}).get("margin", 0.05))
     camera = camera_from_dataset(dcfg, robot)
+    lookahead = float((config.get("trajectories") or {}).get("lookahead_m", 0.6))
     seed_ompl(derive_seed(seed, "dagger", model_name))
     out_checkpoint = Path(out_checkpoint)
     out_dir = out_checkpoint.parent
@@ -353,15 +371,12 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
             pol = RecurrentNetPolicy(ck, "dagger", str(lcfg["device"]), camera=camera, robot=robot, margin=margin,
                                      lookahead=float((config.get("trajectories") or {}).get("lookahead_m", 0.6)))
             pol.record = True
+            labeler = _subgoal_labeler(pol, w, eps, lookahead) if mcfg.get("target") == "subgoal" else None
             ro = simulate(w, eps, pol, derive_seed(seed, "dagger", area, rnd, "mix"), renderers[area], int(dag["max_steps"]),
-                          label_expert=True, beta=beta, record_modalities=("depth",))
+                          label_expert=True, beta=beta, record_modalities=("depth",), labeler=labeler)
             s = ro.samples
             if "depth" not in mcfg["inputs"]:
                 s["depth"] = None
-            if mcfg.get("target") == "subgoal":
-                poses = np.stack([s["x"], s["y"], s["yaw"]], 1)
-                s["action"], s["ties"] = subgoal_labels(w.cmap, poses, s["subgoal"], s["action"] == STOP, w.space,
-                                                        float((config.get("trajectories") or {}).get("lookahead_m", 0.6)))
             parts.append(samples_to_sequences(s, area, f"dagger{rnd}"))
             succ += [r["success"] for r in ro.records]
         new = Sequences.concatenate(parts)
