@@ -7,11 +7,18 @@ the path's own plan (``{shard}.dense.parquet``), giving the tie set of each step
 *expert agreement* (the stored action is among the relabelled ties), logged and kept in the
 checkpoint's metadata.
 
+What the labels aim at is the model's ``target``. ``goal``: the point goal, the expert along
+the path's plan. ``subgoal`` (``map_gru``'s default): the short-term goal of the planner on the
+robot's own map at that step (:func:`subgoal_labels`), so the network learns to steer to the
+next waypoint and the route is chosen from what the robot has seen, not from the building the
+expert knows (Active Neural SLAM's split of planner and local policy).
+
 DAgger (:func:`dagger_stage`, Ross et al. 2011) then rolls the policy out in the training
 areas on fresh seeded episodes, executing the expert's action instead with probability
 ``beta ** (round + 1)`` (a decaying mixture), labels every visited state with the one expert
-(replanning with RRT-Connect where the state is off the plan), adds the episodes to the
-training set and fine-tunes.
+(for ``goal``, replanning with RRT-Connect where the state is off the plan; for ``subgoal``,
+aimed at the short-term goal the policy's map gave there), adds the episodes to the training
+set and fine-tunes.
 """
 
 from __future__ import annotations
