@@ -599,10 +599,12 @@ def _room_palette(n: int) -> np.ndarray:
     return pal
 
 
-def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | None = None) -> np.ndarray:
+def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | None = None,
+                   graph: dict | None = None) -> np.ndarray:
     """An RGB picture of the plan: rooms tinted, busy black, doors brown, room names written.
 
-    ``paths`` are optional (N, 2) arrays of world (x, y) drawn on top (start blue, goal green).
+    ``paths`` are optional (N, 2) arrays of world (x, y) drawn on top (start blue, goal green);
+    ``graph`` a room graph (:mod:`indoornav.roomgraph`) drawn under the names.
     """
     import cv2
 
@@ -626,6 +628,10 @@ def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | No
             cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (220, 30, 30), max(1, scale), cv2.LINE_AA)
             cv2.circle(img, tuple(int(v) for v in pts[0]), 3 * scale, (30, 60, 230), -1, cv2.LINE_AA)
             cv2.circle(img, tuple(int(v) for v in pts[-1]), 3 * scale, (30, 180, 40), -1, cv2.LINE_AA)
+    if graph is not None:
+        from .roomgraph import draw_room_graph
+
+        draw_room_graph(img, graph, plan, scale)
     if plan.rooms is not None and plan.room_names:
         ids, inv = np.unique(plan.rooms[plan.rooms > 0], return_inverse=True)
         rr, cc = np.nonzero(plan.rooms > 0)
@@ -642,12 +648,16 @@ def render_preview(plan: FloorPlan, scale: int = 2, paths: list[np.ndarray] | No
     return img
 
 
-def save_preview(plan: FloorPlan, path: str | os.PathLike, scale: int = 2, paths=None) -> None:
-    write_png_atomic(path, render_preview(plan, scale=scale, paths=paths))
+def save_preview(plan: FloorPlan, path: str | os.PathLike, scale: int = 2, paths=None, graph: dict | None = None) -> None:
+    write_png_atomic(path, render_preview(plan, scale=scale, paths=paths, graph=graph))
 
 
-def make_floorplan(points, rooms_csv, out_dir, params: dict, robot_height: float, preview=None, preview_scale: int = 2) -> FloorPlan:
-    """Stage entry point: build, save (floorplan.png/.yaml, rooms.png, doors.png) and preview."""
+def make_floorplan(points, rooms_csv, out_dir, params: dict, robot_height: float, preview=None, preview_scale: int = 2,
+                   robot_radius: float = 0.18) -> FloorPlan:
+    """Stage entry point: build, save (floorplan.png/.yaml, rooms.png, doors.png, and the room
+    graph ``room_graph.json``, :mod:`indoornav.roomgraph`) and preview."""
+    from .roomgraph import room_graph, save_room_graph
+
     import logging
 
     cfg = dict(params)
@@ -656,8 +666,10 @@ def make_floorplan(points, rooms_csv, out_dir, params: dict, robot_height: float
     p = FloorPlanParams(robot_height=float(robot_height), **cfg)
     plan = build_floorplan(points, rooms_csv, p)
     plan.save(out_dir)
+    graph = room_graph(plan, float(robot_radius))
+    save_room_graph(graph, Path(out_dir) / "room_graph.json")
     if preview:
-        save_preview(plan, preview, scale=scale)
+        save_preview(plan, preview, scale=scale, graph=graph)
     logging.getLogger(__name__).info(
         "floor plan %dx%d at %.3f m, floor z %.3f, %.1f m^2 free",
         plan.height, plan.width, plan.resolution, plan.meta["floor_z"], plan.free.sum() * plan.resolution**2,

@@ -8,6 +8,7 @@ rule floorplan:
         png="results/floorplans/{area}/floorplan.png",
         rooms="results/floorplans/{area}/rooms.png",
         doors="results/floorplans/{area}/doors.png",
+        graph="results/floorplans/{area}/room_graph.json",
     log:
         "logs/floorplans/{area}.log",
     benchmark:
@@ -24,6 +25,7 @@ rule floorplan:
         # the keys the floor plan reads (the picture's scale is the preview rule's)
         floorplan=picked(config["floorplan"], drop=("preview_scale",)),
         robot_height=config["robot"]["height"],
+        robot_radius=config["robot"]["radius"],
     script:
         "../scripts/floorplan.py"
 
@@ -35,6 +37,7 @@ rule floorplan_preview:
         png="results/floorplans/{area}/floorplan.png",
         rooms="results/floorplans/{area}/rooms.png",
         doors="results/floorplans/{area}/doors.png",
+        graph="results/floorplans/{area}/room_graph.json",
     output:
         report(
             "results/floorplans/{area}/preview.png",

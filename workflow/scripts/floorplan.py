@@ -4,10 +4,12 @@ from pathlib import Path
 
 from indoornav.floorplan import FloorPlan, make_floorplan, save_preview
 from indoornav.logs import setup_logging
+from indoornav.roomgraph import load_room_graph
 
 setup_logging(snakemake.log[0])
 if snakemake.rule == "floorplan_preview":
-    save_preview(FloorPlan.load(Path(snakemake.input.yaml).parent), snakemake.output[0], scale=int(snakemake.params.scale))
+    save_preview(FloorPlan.load(Path(snakemake.input.yaml).parent), snakemake.output[0], scale=int(snakemake.params.scale),
+                 graph=load_room_graph(snakemake.input.graph))
 else:
     make_floorplan(
         snakemake.input.points,
@@ -15,4 +17,5 @@ else:
         Path(snakemake.output.yaml).parent,
         snakemake.params.floorplan,
         snakemake.params.robot_height,
+        robot_radius=snakemake.params.robot_radius,
     )
