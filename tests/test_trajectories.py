@@ -289,3 +289,44 @@ def test_timeout_is_kept_with_status(cdr_dir):
     assert rec.status == "iteration_limit" and "max_iterations = 1" in rec.message
     _, paths, _ = records_to_tables([rec], cm, params)
     assert paths.to_pylist()[0]["status"] == "iteration_limit"
+
+
+def test_open_door_leaf_inside_a_room_is_not_a_doorway():
+    """A door leaf swung 1.2 m into office_1 (door pixels inside the room) does not make the
+    steps beside it cross_doorway; the passage from room to room does, as the true geometry says."""
+    from types import SimpleNamespace
+
+    from indoornav.evaluation import two_room_plan
+    from indoornav.trajectories import RoomLookup, ground_truth_behaviors, label_behaviors
+
+    plan = two_room_plan()
+    xs, ys = plan.pixel_to_world(*np.mgrid[0 : plan.shape[0], 0 : plan.shape[1]])
+    plan.doors |= (np.abs(ys - 3.6) < 0.03) & (xs > 2.8) & (xs < 3.9)  # the leaf, open along y = 3.6
+    # along y = 3.8 past the leaf's tip, down to the doorway, through it, on into office_2
+    leg1 = [(x, 3.8) for x in np.arange(1.0, 3.5, 0.25)]
+    leg2 = [(3.5, y) for y in np.arange(3.55, 2.9, -0.25)]
+    leg3 = [(x, 3.0) for x in np.arange(3.75, 6.0, 0.25)]
+    xy = np.array(leg1 + leg2 + leg3)
+    poses = np.c_[xy, np.zeros(len(xy))]
+    actions = np.full(len(xy), 1, np.int64)  # MOVE_FORWARD
+    actions[-1] = 0  # STOP
+    rooms = RoomLookup(plan)
+    ours = label_behaviors(rooms, poses, actions, rooms.room_ids(xy[:, 0], xy[:, 1]))
+    area = SimpleNamespace(floor_rects=[((0.2, 0.2, 3.9, 5.8), "office_1"), ((4.1, 0.2, 7.8, 5.8), "office_2")],
+                           doors=[SimpleNamespace(center=(4.0, 3.0), width=1.2, axis="y", rooms=("office_1", "office_2"))])
+    truth = ground_truth_behaviors(area, poses, actions)
+    beside_leaf = xy[:, 1] > 3.7
+    assert not any(b == "cross_doorway" for b, m in zip(ours, beside_leaf) if m)
+    crossing = np.abs(xy[:, 0] - 4.0) <= 0.4
+    assert all(b == "cross_doorway" for b, m in zip(truth, crossing) if m)
+    # the room raster changes between two steps, the true door line lies 0.125 m on: the two
+    # doorway windows (0.5 m = 2 steps round the passage) may differ by up to 2 steps at each
+    # end, nowhere else
+    a = np.array([b == "cross_doorway" for b in ours])
+    t = np.array([b == "cross_doorway" for b in truth])
+    both = np.flatnonzero(a & t)
+    assert len(both) >= 2
+    for i in np.flatnonzero(a != t):
+        assert np.abs(both - i).min() <= 2, (i, ours, truth)
+    rest = ~a & ~t
+    assert [x for x, m in zip(ours, rest) if m] == [x for x, m in zip(truth, rest) if m]

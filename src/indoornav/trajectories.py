@@ -201,18 +201,11 @@ def dense_path_table(path: np.ndarray, spacing: float) -> dict[str, np.ndarray]:
 
 
 class RoomLookup:
-    """Room id / name / type and door distance at world points of one floor plan."""
+    """Room id / name / type at world points of one floor plan."""
 
     def __init__(self, plan: FloorPlan):
-        import cv2
-
         self.plan = plan
         self.names = {int(k): str(v) for k, v in plan.room_names.items()}
-        if plan.doors is not None and plan.doors.any():
-            src = np.where(plan.doors, 0, 1).astype(np.uint8)
-            self.door_dist = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64) * plan.resolution
-        else:
-            self.door_dist = None
 
     def room_ids(self, x, y) -> np.ndarray:
         if self.plan.rooms is None:
@@ -233,40 +226,60 @@ class RoomLookup:
         except ValueError:
             return n
 
-    def door_distance(self, x, y) -> np.ndarray:
-        if self.door_dist is None:
-            return np.full(np.shape(x), np.inf)
-        row, col = self.plan.world_to_pixel(x, y)
-        ok = self.plan.in_bounds(row, col)
-        out = np.full(np.shape(row), np.inf)
-        out[ok] = self.door_dist[row[ok], col[ok]]
-        return out
-
 
 def label_behaviors(rooms: RoomLookup, poses: np.ndarray, actions: np.ndarray, room_ids: np.ndarray,
                     door_radius: float = 0.5, turn_run: int = 4) -> list[str]:
     """One behaviour per step (see indoornav.actions.BEHAVIORS), by priority:
 
     stop (the STOP step) > turn_in_place (the turns before the first FORWARD, and any run of
-    >= ``turn_run`` consecutive turns) > cross_doorway (within ``door_radius`` of a door pixel
-    or of a point where the room changes) > follow_hallway (room type hallway) > traverse_room.
+    >= ``turn_run`` consecutive turns) > cross_doorway (within ``door_radius`` of a point where
+    the path passes from one room to another) > follow_hallway (room type hallway) >
+    traverse_room.
+
+    Passing from room to room is what crossing a doorway means: closeness to door pixels alone
+    is not (a door leaf swung open reaches 1 m into the room, and a path along a hallway passes
+    doors it does not take). Steps outside every room (room 0: in the doorway itself, in the
+    wall's thickness) take the room before them, so the passage is where the room id changes
+    between two rooms.
     """
+    x, y = poses[:, 0], poses[:, 1]
+    rid = _carry_rooms(np.asarray(room_ids, np.int64))
+    hallway = np.array([rooms.type(int(r)) == "hallway" for r in rid], bool)
+    return compose_behaviors(actions, _near_changes(poses, rid, door_radius), hallway, turn_run)
+
+
+def _carry_rooms(rid: np.ndarray) -> np.ndarray:
+    """Room ids with 0 (no room) replaced by the last room before (or the first after)."""
+    rid = rid.copy()
+    known = np.flatnonzero(rid > 0)
+    if not len(known):
+        return rid
+    idx = np.maximum.accumulate(np.where(rid > 0, np.arange(len(rid)), -1))
+    rid = np.where(idx >= 0, rid[np.maximum(idx, 0)], rid[known[0]])
+    return rid
+
+
+def _near_changes(poses: np.ndarray, rid: np.ndarray, radius: float) -> np.ndarray:
+    """Steps within ``radius`` of the midpoint of a step where the room changes."""
+    n = len(rid)
+    near = np.zeros(n, bool)
+    change = np.nonzero(rid[1:] != rid[:-1])[0]
+    if change.size:
+        mid = 0.5 * (poses[change, :2] + poses[change + 1, :2])
+        d = np.hypot(poses[:, 0][:, None] - mid[None, :, 0], poses[:, 1][:, None] - mid[None, :, 1]).min(axis=1)
+        near = d <= radius
+    return near
+
+
+def compose_behaviors(actions: np.ndarray, near_door: np.ndarray, hallway: np.ndarray, turn_run: int = 4) -> list[str]:
+    """The priority rule of :func:`label_behaviors` on per-step masks."""
     n = len(actions)
     out = ["traverse_room"] * n
     if n == 0:
         return out
-    x, y = poses[:, 0], poses[:, 1]
-    types = [rooms.type(int(r)) for r in room_ids]
-    for i in range(n):
-        if types[i] == "hallway":
-            out[i] = "follow_hallway"
-    near = rooms.door_distance(x, y) <= door_radius
-    change = np.nonzero(room_ids[1:] != room_ids[:-1])[0]
-    if change.size:
-        mid = 0.5 * (poses[change, :2] + poses[change + 1, :2])
-        d = np.hypot(x[:, None] - mid[None, :, 0], y[:, None] - mid[None, :, 1]).min(axis=1)
-        near |= d <= door_radius
-    for i in np.nonzero(near)[0]:
+    for i in np.nonzero(hallway)[0]:
+        out[i] = "follow_hallway"
+    for i in np.nonzero(near_door)[0]:
         out[i] = "cross_doorway"
     turning = np.isin(actions, (TURN_LEFT, TURN_RIGHT))
     i = 0
@@ -288,6 +301,40 @@ def label_behaviors(rooms: RoomLookup, poses: np.ndarray, actions: np.ndarray, r
         out[-1] = "stop"
     assert all(b in BEHAVIORS for b in out)
     return out
+
+
+def ground_truth_behaviors(area, poses: np.ndarray, actions: np.ndarray, door_radius: float = 0.5,
+                           turn_run: int = 4) -> list[str]:
+    """The behaviours of a path by the synthetic generator's own geometry (the label check):
+    the room of a step is the true room rectangle holding it (none in the walls' thickness:
+    the room before is kept), cross_doorway within ``door_radius`` of where the path crosses
+    the line of a true door within its width, follow_hallway in a true hallway."""
+    x, y = poses[:, 0], poses[:, 1]
+    rid = np.zeros(len(x), np.int64)
+    types = {0: ""}
+    for k, ((x0, y0, x1, y1), name) in enumerate(area.floor_rects, start=1):
+        m = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (rid == 0)
+        rid[m] = k
+        types[k] = name.rpartition("_")[0]
+    rid = _carry_rooms(rid)
+    hallway = np.array([types[int(r)] == "hallway" for r in rid], bool)
+    cross = []
+    for d in area.doors:
+        cx, cy = d.center
+        hw = 0.5 * d.width
+        # the wall line of the door: y = cy for axis "x", x = cx for axis "y"
+        a, b = (y - cy, x - cx) if d.axis == "x" else (x - cx, y - cy)
+        side = np.where(a >= 0, 1, -1)  # a pose on the line counts on the far side
+        for i in np.nonzero(side[1:] * side[:-1] < 0)[0]:
+            t = a[i] / (a[i] - a[i + 1])
+            along = b[i] + t * (b[i + 1] - b[i])
+            if abs(along) <= hw:
+                cross.append((x[i] + t * (x[i + 1] - x[i]), y[i] + t * (y[i + 1] - y[i])))
+    near = np.zeros(len(x), bool)
+    if cross:
+        c = np.asarray(cross)
+        near = np.hypot(x[:, None] - c[None, :, 0], y[:, None] - c[None, :, 1]).min(axis=1) <= door_radius
+    return compose_behaviors(actions, near, hallway, turn_run)
 
 
 # ----------------------------------------------------------------------------------------
