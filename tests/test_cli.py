@@ -108,6 +108,13 @@ def test_plan_prints_strict_json(demo, capsys, monkeypatch):
     info = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
     assert rc == 0 and info["status"] == "ok" and info["length_m"] > 0
     assert all(Path(f).is_file() for f in info["files"])
+    # the room-level instruction: corridor_door_room_plan joins hallway_1 and office_1 by one door
+    assert info["rooms"] == {"start_room": "hallway_1", "goal_room": "office_1", "route": ["hallway_1", "office_1"],
+                             "doors": 1}
+    seq = [b["behavior"] for b in info["behaviors"]]
+    assert seq[0] == "turn_in_place" and seq[-1] == "stop" and "cross_doorway" in seq
+    assert sum(b["steps"] for b in info["behaviors"]) == info["n_steps"]
+    assert info["behaviors"][-1]["room"] == "office_1"
 
 
 def test_strict_json_has_no_nan_or_infinity():

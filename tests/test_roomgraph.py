@@ -9,7 +9,7 @@ import pytest
 
 from indoornav.evaluation import two_room_plan
 from indoornav.floorplan import FloorPlan, render_preview
-from indoornav.roomgraph import door_hops, load_room_graph, room_graph, save_room_graph
+from indoornav.roomgraph import door_hops, load_room_graph, room_graph, room_path, save_room_graph
 
 
 def test_two_rooms_one_door():
@@ -26,6 +26,8 @@ def test_two_rooms_one_door():
             assert plan.room_at(np.array([x]), np.array([y]))[0] == r["id"]
             assert 0.38 <= x <= 7.62 and 0.38 <= y <= 5.62 and abs(x - 4.0) >= 0.28  # >= radius from walls
     assert door_hops(g, "office_1") == {"office_1": 0, "office_2": 1}
+    assert room_path(g, "office_2", "office_1") == ["office_2", "office_1"]
+    assert room_path(g, "office_2", "kitchen_1") is None
     with pytest.raises(KeyError, match="kitchen_1"):
         door_hops(g, "kitchen_1")
 

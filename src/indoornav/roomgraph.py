@@ -181,6 +181,30 @@ def door_hops(graph: dict, start: str) -> dict[str, int]:
     return hops
 
 
+def room_path(graph: dict, start: str, goal: str) -> list[str] | None:
+    """A fewest-edges route of rooms from ``start`` to ``goal`` (ties: alphabetical), None when
+    the goal room is not reachable or either room is not in the graph."""
+    nb = neighbours(graph)
+    if start not in nb or goal not in nb:
+        return None
+    prev: dict[str, str | None] = {start: None}
+    frontier = [start]
+    while frontier and goal not in prev:
+        nxt = []
+        for r in frontier:
+            for q in nb[r]:
+                if q not in prev:
+                    prev[q] = r
+                    nxt.append(q)
+        frontier = nxt
+    if goal not in prev:
+        return None
+    route = [goal]
+    while prev[route[-1]] is not None:
+        route.append(prev[route[-1]])
+    return route[::-1]
+
+
 def draw_room_graph(img: np.ndarray, graph: dict, plan, scale: int = 2) -> np.ndarray:
     """Edges as lines from room centroid to door centre to room centroid, rooms as dots."""
     import cv2

@@ -705,10 +705,42 @@ def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: 
     def num(v: float) -> float | None:  # JSON has no inf / nan: null instead
         return float(v) if np.isfinite(v) else None
 
-    return {"status": rec.status, "start": list(s), "goal": list(g), "geodesic_m": num(geo),
+    info = {"status": rec.status, "start": list(s), "goal": list(g), "geodesic_m": num(geo),
             "length_m": num(path_length(rec.path)) if len(rec.path) else None,
             "n_steps": 0 if rec.rollout is None else len(rec.rollout.actions), "plan_time_s": num(rec.plan_time_s),
             "message": rec.message, "files": [f"{out}.parquet", f"{out}.paths.parquet", f"{out}.dense.parquet", f"{out}.png"]}
+    info["behaviors"] = behavior_segments(t_steps.column("behavior").to_pylist(), t_steps.column("room_name").to_pylist())
+    if plan.rooms is not None and plan.room_names:
+        info["rooms"] = room_route(plan_dir, plan, radius, s, g)
+    return info
+
+
+def behavior_segments(behaviors: list[str], rooms: list[str]) -> list[dict[str, Any]]:
+    """Runs of one behaviour in one room: [{"behavior", "room", "steps"}], in order."""
+    out: list[dict[str, Any]] = []
+    for b, r in zip(behaviors, rooms):
+        if out and out[-1]["behavior"] == b and out[-1]["room"] == r:
+            out[-1]["steps"] += 1
+        else:
+            out.append({"behavior": b, "room": r, "steps": 1})
+    return out
+
+
+def room_route(plan_dir, plan: FloorPlan, radius: float, start_xy, goal_xy) -> dict[str, Any]:
+    """The room-level instruction of a start and goal: their rooms, the fewest-doors route on the
+    room graph (``room_graph.json`` beside the plan, else built) and its number of doors."""
+    from .roomgraph import load_room_graph, room_graph, room_path
+
+    f = Path(plan_dir) / "room_graph.json"
+    graph = load_room_graph(f) if f.is_file() else room_graph(plan, radius)
+    names = {int(k): str(v) for k, v in plan.room_names.items()}
+    a = names.get(int(plan.room_at(np.array([start_xy[0]]), np.array([start_xy[1]]))[0]), "")
+    b = names.get(int(plan.room_at(np.array([goal_xy[0]]), np.array([goal_xy[1]]))[0]), "")
+    out: dict[str, Any] = {"start_room": a, "goal_room": b, "route": None, "doors": None}
+    route = room_path(graph, a, b)
+    if route is not None:
+        out["route"], out["doors"] = route, len(route) - 1
+    return out
 
 
 # ----------------------------------------------------------------------------------------
