@@ -2,7 +2,7 @@
 #   .venv/bin/snakemake --cores 2 --profile workflow/profiles/default --configfile config/learning.yaml
 # Four training floors (Area_1, Area_2 and 2 more seeded synthetic floors), 60 expert paths per
 # floor (240 paths, about 30k depth frames), depth-only renders (what the policies read), the
-# mapping policy with BC and two DAgger rounds, and 100 evaluation episodes on the unseen Area_3
+# mapping policy by behaviour cloning, and 100 evaluation episodes on the unseen Area_3
 # and on the training floor Area_1 (the figures of config/README.md's learning section).
 # About an hour on 2 cores; CUDA is used when present. More floors: raise
 # learning.extra_synthetic_floors (each adds ~8k frames and ~2 minutes of replay per stage);
@@ -32,7 +32,9 @@ learning:
   test_areas: [Area_3]
   extra_synthetic_floors: 2
   epochs: 10
-  dagger: {enabled: true, rounds: 2, episodes_per_round: 48, epochs: 2, beta: 0.5, max_steps: 400}
+  # DAgger is off: on the default run it made the policy worse (0.83 -> 0.23 on Area_3; see
+  # README). Turn it on to study it: {enabled: true, rounds: 2, episodes_per_round: 48, epochs: 2}
+  dagger: {enabled: false}
 
 evaluation:
   episodes_per_area: 100
