@@ -246,6 +246,7 @@ properties:
           epochs: {type: integer, minimum: 1, default: 4, description: Fine-tune epochs per round.}
           max_steps: {type: integer, minimum: 1, default: 300}
           min_geodesic_m: {type: number, minimum: 0, default: 1.0}
+          from_scratch: {type: boolean, default: false, description: "Train a new policy on the aggregate every round (learning.epochs), as Ross et al.; false - fine-tune the previous round's (dagger.epochs)."}
   evaluation:
     type: object
     default: {}

@@ -391,7 +391,9 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
         info = {"round": rnd, "beta": beta, "new_states": len(new), "total_states": len(data),
                 "rollout_success": float(np.mean(succ)) if succ else None}
         log.info("DAgger round %d: %s", rnd, info)
-        ck = train_sequences(data, out_dir / f"round_{rnd}", mcfg, lcfg, seed, epochs=int(dag["epochs"]), init_state=state,
+        scratch = bool(dag.get("from_scratch", False))  # Ross et al.: a new policy on the aggregate
+        ck = train_sequences(data, out_dir / f"round_{rnd}", mcfg, lcfg, seed,
+                             epochs=int(lcfg["epochs"] if scratch else dag["epochs"]), init_state=None if scratch else state,
                              tag=f"dagger{rnd}", extra_meta={"dataset": dataset, "model": model_name})
         state = ck["model_state"]
         e0 = len(history)
