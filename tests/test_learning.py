@@ -247,3 +247,23 @@ def test_dagger_then_closed_loop_evaluation(run, tmp_path):
     d2 = pd.read_parquet(outs[1] / "Area_3.parquet")
     keep = ~df.policy.isin(["expert"])
     assert df[keep].reset_index(drop=True).equals(d2[~d2.policy.isin(["expert"])].reset_index(drop=True))
+
+
+def test_dagger_from_scratch_retrains_on_the_aggregate(run, tmp_path):
+    """dagger.from_scratch: each round trains a new policy (learning.epochs epochs, no init) on
+    the demonstrations plus every round's states; the fine-tune path keeps dagger.epochs."""
+    bc = tmp_path / "models" / "bc" / "checkpoint.pt"
+    _train(run, bc, TINY_MAP, epochs=2, seed=0)
+
+    def factory(plan, dcfg, robot, files):
+        return PlanRaycastRenderer(plan, CameraSpec(dcfg["width"], dcfg["height"], dcfg["fov_deg"], robot["camera_height"]))
+
+    config = dict(CONFIG, learning=dict(FAST, epochs=3, train_areas=["Area_1"], test_areas=["Area_3"],
+                                        dagger={"enabled": True, "rounds": 1, "episodes_per_round": 2, "beta": 0.5,
+                                                "epochs": 1, "max_steps": 30, "from_scratch": True}))
+    dg = tmp_path / "models" / "bc_dagger" / "checkpoint.pt"
+    ck = dagger_stage([run["frames"]], run["plans"], bc, dg, {"Area_1": run["maps"]["Area_1"]}, config, "tiny", "bc",
+                      renderer_factory=factory)
+    assert [r["stage"] for r in ck["metrics"]] == ["bc"] * 2 + ["dagger0"] * 3
+    round0 = load_checkpoint(tmp_path / "models" / "bc_dagger" / "round_0" / "last.pt")
+    assert round0["ident"]["init_hash"] is None
