@@ -240,12 +240,12 @@ def label_behaviors(rooms: RoomLookup, poses: np.ndarray, actions: np.ndarray, r
     is not (a door leaf swung open reaches 1 m into the room, and a path along a hallway passes
     doors it does not take). Steps outside every room (room 0: in the doorway itself, in the
     wall's thickness) take the room before them, so the passage is where the room id changes
-    between two rooms.
+    between two rooms. From one hallway into the next (S3DIS splits long corridors into
+    hallway_1, hallway_2, ... joined by open ends) is following the hallway, not a doorway.
     """
-    x, y = poses[:, 0], poses[:, 1]
     rid = _carry_rooms(np.asarray(room_ids, np.int64))
     hallway = np.array([rooms.type(int(r)) == "hallway" for r in rid], bool)
-    return compose_behaviors(actions, _near_changes(poses, rid, door_radius), hallway, turn_run)
+    return compose_behaviors(actions, _near_changes(poses, rid, door_radius, hallway), hallway, turn_run)
 
 
 def _carry_rooms(rid: np.ndarray) -> np.ndarray:
@@ -259,11 +259,12 @@ def _carry_rooms(rid: np.ndarray) -> np.ndarray:
     return rid
 
 
-def _near_changes(poses: np.ndarray, rid: np.ndarray, radius: float) -> np.ndarray:
-    """Steps within ``radius`` of the midpoint of a step where the room changes."""
+def _near_changes(poses: np.ndarray, rid: np.ndarray, radius: float, hallway: np.ndarray) -> np.ndarray:
+    """Steps within ``radius`` of the midpoint of a step where the room changes (not from one
+    hallway into another)."""
     n = len(rid)
     near = np.zeros(n, bool)
-    change = np.nonzero(rid[1:] != rid[:-1])[0]
+    change = np.nonzero((rid[1:] != rid[:-1]) & ~(hallway[1:] & hallway[:-1]))[0]
     if change.size:
         mid = 0.5 * (poses[change, :2] + poses[change + 1, :2])
         d = np.hypot(poses[:, 0][:, None] - mid[None, :, 0], poses[:, 1][:, None] - mid[None, :, 1]).min(axis=1)
