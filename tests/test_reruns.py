@@ -77,7 +77,7 @@ TABLE = [
     ("datasets.rgbd128.width", 100, set()),  # a variant the default target does not build
     ("datasets.rgbd64.width", 40, RENDERS),
     ("robot.camera_height", 0.7, RENDERS),
-    ("robot.radius", 0.2, TRAJ),
+    ("robot.radius", 0.2, PLAN),  # the room graph's view points keep the radius from walls
     ("actions.forward_step", 0.3, TRAJ),
     ("trajectories.paths_per_area", 8, TRAJ),
     ("robot.height", 1.1, PLAN),
