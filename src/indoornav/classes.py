@@ -71,6 +71,14 @@ def split_room_name(room: str) -> tuple[str, int]:
     return head, int(num)
 
 
+def room_type(room: str) -> str:
+    """``'conferenceRoom_2'`` -> ``'conferenceRoom'``; a name not of that form is its own type."""
+    try:
+        return split_room_name(room)[0]
+    except ValueError:
+        return room
+
+
 def room_ids(names) -> dict[str, int]:
     """The id of each room of an area: 1..n in (roomType, number) order; 0 means 'no room'.
 

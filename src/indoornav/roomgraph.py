@@ -27,14 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .classes import split_room_name
-
-
-def _room_type(name: str) -> str:
-    try:
-        return split_room_name(name)[0]
-    except ValueError:
-        return name
+from .classes import room_type
 
 
 def _view_points(ok: np.ndarray, clearance: np.ndarray, n: int) -> list[tuple[int, int]]:
@@ -76,7 +69,7 @@ def room_graph(plan, radius: float = 0.18, n_view_points: int = 5, reach: float 
         vps = _view_points(m & (clearance >= radius + 0.5 * res), clearance, n_view_points)  # pixel centres: half a pixel to the surface
         vx, vy = plan.pixel_to_world(np.array([p[0] for p in vps], np.int64), np.array([p[1] for p in vps], np.int64))
         rooms.append({
-            "id": rid, "name": name, "type": _room_type(name), "area_m2": round(float(m.sum() * res * res), 4),
+            "id": rid, "name": name, "type": room_type(name), "area_m2": round(float(m.sum() * res * res), 4),
             "centroid": [round(float(np.mean(x)), 4), round(float(np.mean(y)), 4)],
             "view_points": [[round(float(a), 4), round(float(b), 4)] for a, b in zip(np.atleast_1d(vx), np.atleast_1d(vy))],
         })
@@ -168,17 +161,23 @@ def door_hops(graph: dict, start: str) -> dict[str, int]:
     nb = neighbours(graph)
     if start not in nb:
         raise KeyError(f"room {start!r} is not in the room graph (rooms: {', '.join(sorted(nb))})")
+    return _breadth_first(nb, start)[1]
+
+
+def _breadth_first(nb: dict[str, list[str]], start: str) -> tuple[dict[str, str | None], dict[str, int]]:
+    """Breadth-first search from ``start``: (the room each was reached from, edges to each)."""
+    prev: dict[str, str | None] = {start: None}
     hops = {start: 0}
     frontier = [start]
     while frontier:
         nxt = []
         for r in frontier:
-            for s in nb[r]:
-                if s not in hops:
-                    hops[s] = hops[r] + 1
-                    nxt.append(s)
+            for q in nb[r]:
+                if q not in prev:
+                    prev[q], hops[q] = r, hops[r] + 1
+                    nxt.append(q)
         frontier = nxt
-    return hops
+    return prev, hops
 
 
 def room_path(graph: dict, start: str, goal: str) -> list[str] | None:
@@ -187,16 +186,7 @@ def room_path(graph: dict, start: str, goal: str) -> list[str] | None:
     nb = neighbours(graph)
     if start not in nb or goal not in nb:
         return None
-    prev: dict[str, str | None] = {start: None}
-    frontier = [start]
-    while frontier and goal not in prev:
-        nxt = []
-        for r in frontier:
-            for q in nb[r]:
-                if q not in prev:
-                    prev[q] = r
-                    nxt.append(q)
-        frontier = nxt
+    prev = _breadth_first(nb, start)[0]
     if goal not in prev:
         return None
     route = [goal]

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .actions import BEHAVIORS, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ActionSpace, apply_action, wrap_angle
-from .classes import split_room_name
+from .classes import room_type
 from .floorplan import FloorPlan
 from .artifacts import derive_seed, sha256_file, versions, write_parquet_atomic
 from .planning import (
@@ -219,12 +219,7 @@ class RoomLookup:
 
     def type(self, rid: int) -> str:
         n = self.name(rid)
-        if not n:
-            return ""
-        try:
-            return split_room_name(n)[0]
-        except ValueError:
-            return n
+        return room_type(n) if n else ""
 
 
 def label_behaviors(rooms: RoomLookup, poses: np.ndarray, actions: np.ndarray, room_ids: np.ndarray,
@@ -316,7 +311,7 @@ def ground_truth_behaviors(area, poses: np.ndarray, actions: np.ndarray, door_ra
     for k, ((x0, y0, x1, y1), name) in enumerate(area.floor_rects, start=1):
         m = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (rid == 0)
         rid[m] = k
-        types[k] = name.rpartition("_")[0]
+        types[k] = room_type(name)
     rid = _carry_rooms(rid)
     hallway = np.array([types[int(r)] == "hallway" for r in rid], bool)
     cross = []
