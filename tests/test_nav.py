@@ -131,8 +131,8 @@ def test_cost_to_go_on_a_known_map_is_the_geodesic(world, renderer):
 def test_planner_relaxes_the_inflation_through_a_narrow_door():
     """A 0.9 m doorway with a stray point in its middle (a door leaf's edge, scan noise) is
     closed by the full inflation but planned through with less; with the door shut the goal
-    stays unreachable at every level."""
-    spec = MapSpec(radius=0.23)
+    stays unreachable at every level (hard inflation: ``inflation_cost`` 0)."""
+    spec = MapSpec(radius=0.23, inflation_cost=0.0)
     m = EgoMap(spec, (1.0, 1.0), (5.0, 1.0), CAM)
     r, c = m.cell_of(np.array([3.0]), np.array([1.0]))
     wall_c = int(c[0])
@@ -150,6 +150,39 @@ def test_planner_relaxes_the_inflation_through_a_narrow_door():
     m._version += 1
     assert not np.isfinite(m.cost_to_go((1.0, 1.0), force=True)[m.cell_of(1.0, 1.0)])
     assert m.level == len(m.levels()) - 1
+
+
+def _doorway_map(spec, stray=True):
+    m = EgoMap(spec, (1.0, 1.0), (5.0, 1.0), CAM)
+    r, c = m.cell_of(np.array([3.0]), np.array([1.0]))
+    rows = np.arange(m.shape[0])
+    door = np.abs(rows - int(r[0])) <= 4  # 9 cells = 0.9 m
+    m.occupied[~door, int(c[0])] = True
+    if stray:
+        m.occupied[int(r[0]), int(c[0])] = True
+    m._version += 1
+    return m, int(r[0]), int(c[0])
+
+
+def test_soft_inflation_passes_a_narrowed_doorway_at_a_price_and_bumps_stay_hard():
+    """Soft inflation (the default): the doorway with a stray point is planned through at the
+    full map (level 0), dearer than the open doorway by the cells within the radius; a bump in
+    the doorway is inflated by the whole radius: what is left of the doorway is dearer still."""
+    spec = MapSpec(radius=0.23, inflation_cost=10.0)
+    narrowed, _, _ = _doorway_map(spec)
+    v = narrowed.value_at(1.0, 1.0)
+    assert narrowed.level == 0 and 4.0 <= v <= 4.0 + 10.0 * 0.8
+    open_, _, _ = _doorway_map(spec, stray=False)
+    v_open = open_.value_at(1.0, 1.0)
+    assert open_.level == 0 and abs(v_open - 4.0) <= 0.5 and v_open < v
+    dist, bearing = narrowed.subgoal((1.0, 1.0, 0.0))
+    assert abs(bearing) < 0.3 and dist >= 0.6  # straight at the doorway, not along the wall
+    bumped, r, c = _doorway_map(spec, stray=False)
+    bumped.collision((bumped.x0 + (c - 3.5) * 0.1 - 0.115, bumped.y1 - (r + 0.5) * 0.1, 0.0), 0.25)
+    assert bumped.bumps.any()
+    bumped._cost = None
+    v_bump = bumped.value_at(1.0, 1.0)
+    assert v_bump > v_open + 2.0, (v_bump, v_open)
 
 
 def test_model_target_is_validated():

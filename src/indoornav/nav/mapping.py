@@ -36,13 +36,14 @@ class MapSpec:
     cell: float = 0.1  # metres per cell of the allocentric map
     scales: tuple[int, ...] = (1, 4)  # crop cell = cell * scale
     size: int = 32  # crop side (cells)
-    margin: float = 8.0  # canvas margin round the start and goal (metres)
+    margin: float = 14.0  # canvas margin round the start and goal (metres): room for the detours a wall makes
     obstacle_min_z: float = 0.1  # points this high above the floor are obstacles...
     robot_height: float = 1.0  # ...up to the robot's height
     radius: float = 0.23  # inflation for planning (robot radius + margin)
     max_depth: float = 10.0
     plan_pool: int = 2  # the planner grid pools plan_pool x plan_pool map cells (traversable if any is; walls inflated by the radius stay closed)
     replan_every: int = 16  # steps between cost-to-go updates while the map changes (sooner when the route is blocked)
+    inflation_cost: float = 10.0  # > 0: cells within the radius but beyond one cell of an obstacle cost 1 + this per metre (soft inflation)
 
     @staticmethod
     def from_config(mcfg: dict, robot: dict | None = None, margin: float = 0.05) -> "MapSpec":
@@ -52,13 +53,14 @@ class MapSpec:
             cell=float(m.get("cell_m", 0.1)),
             scales=tuple(int(s) for s in m.get("scales", (1, 4))),
             size=int(m.get("size", 32)),
-            margin=float(m.get("canvas_margin_m", 8.0)),
+            margin=float(m.get("canvas_margin_m", 14.0)),
             obstacle_min_z=float(m.get("obstacle_min_z", 0.1)),
             robot_height=float(robot.get("height", 1.0)),
             radius=float(robot.get("radius", 0.18)) + float(margin),
             max_depth=float(mcfg.get("max_depth", 10.0)),
             replan_every=int(m.get("replan_every", 16)),
             plan_pool=int(m.get("plan_pool", 2)),
+            inflation_cost=float(m.get("inflation_cost", 10.0)),
         )
 
 
@@ -87,7 +89,9 @@ class GridGraph:
         self._rows = np.repeat(np.arange(H * W), np.diff(m.indptr))
         self.shape = (H, W)
 
-    def distances(self, free: np.ndarray, source: int) -> np.ndarray:
+    def distances(self, free: np.ndarray, source: int, node_cost: np.ndarray | None = None) -> np.ndarray:
+        """Shortest distances from ``source`` over ``free`` cells; ``node_cost``: a factor per
+        cell (an edge costs its length times the mean factor of its two ends)."""
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -100,6 +104,9 @@ class GridGraph:
         counts = np.bincount(rows[keep], minlength=H * W)
         indptr = np.concatenate([[0], np.cumsum(counts)])
         data = self.w[e]
+        if node_cost is not None:
+            nc = node_cost.ravel()
+            data = data * (0.5 * (nc[self.src[e]] + nc[self.dst[e]]))
         g = csr_matrix((data[keep], self._indices[keep], indptr), shape=(H * W, H * W))
         d = dijkstra(g, directed=True, indices=int(source))
         return d.reshape(H, W)
@@ -108,12 +115,14 @@ class GridGraph:
 class EgoMap:
     """Occupancy / explored grid of one episode, built from depth frames and poses."""
 
-    def __init__(self, spec: MapSpec, start_xy, goal_xy, camera, floor_z: float = 0.0, graph_cache: dict | None = None):
+    def __init__(self, spec: MapSpec, start_xy, goal_xy, camera, floor_z: float = 0.0, graph_cache: dict | None = None,
+                 extent=None):
         self.spec = spec
         c = spec.cell
         q = max(spec.scales)
-        lo = np.minimum(start_xy, goal_xy) - spec.margin
-        hi = np.maximum(start_xy, goal_xy) + spec.margin
+        pts = np.array([start_xy, goal_xy] + ([] if extent is None else [tuple(p) for p in extent]), np.float64).reshape(-1, 2)
+        lo = pts.min(axis=0) - spec.margin  # the canvas: start, goal and ``extent`` (the doors of a room route)
+        hi = pts.max(axis=0) + spec.margin
         W = int(math.ceil((hi[0] - lo[0]) / c / q)) * q
         H = int(math.ceil((hi[1] - lo[1]) / c / q)) * q
         self.x0, self.y1 = float(lo[0]), float(lo[1] + H * c)  # top-left corner: row 0 is the top (max y)
@@ -148,6 +157,19 @@ class EgoMap:
         self._graph = cache[key]
         gr, gc = self.cell_of(*self.goal)
         self._goal_rc = (int(np.clip(gr, 0, H - 1)), int(np.clip(gc, 0, W - 1)))
+
+    def set_goal(self, goal_xy) -> None:
+        """A new goal (a room-graph planner's next target): the next plan aims at it."""
+        g = (float(goal_xy[0]), float(goal_xy[1]))
+        if math.hypot(g[0] - self.goal[0], g[1] - self.goal[1]) < 1e-6:  # the same goal (up to rounding)
+            return
+        H, W = self.shape
+        self.goal = g
+        gr, gc = self.cell_of(*g)
+        self._goal_rc = (int(np.clip(gr, 0, H - 1)), int(np.clip(gc, 0, W - 1)))
+        self._cost = None
+        self._trav = None
+        self._dirty = True
 
     # -- geometry ----------------------------------------------------------------------
     def cell_of(self, x, y):
@@ -255,9 +277,35 @@ class EgoMap:
             self.replans = getattr(self, "replans", 0) + 1
         return self._cost
 
+    def plan_free(self, level: int | None = None) -> np.ndarray:
+        """The cells the planner may pass: ``traversable(level)``, or with soft inflation
+        (``inflation_cost`` > 0, full inflation) those one cell clear of an obstacle."""
+        level = self.level if level is None else int(level)
+        if self.spec.inflation_cost > 0 and level == 0:
+            key = ("soft", self._version, self._goal_rc)
+            if getattr(self, "_soft_key", None) != key:
+                import cv2
+
+                k = int(math.ceil(self.spec.radius / self.spec.cell))
+                big = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+                one = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+                # what the robot has seen: one cell; where it has bumped: the whole radius
+                blocked = (cv2.dilate(self.occupied.astype(np.uint8), one) > 0) | (cv2.dilate(self.bumps.astype(np.uint8), big) > 0)
+                free = ~blocked
+                gr, gc = self._goal_rc
+                free[max(0, gr - 1) : gr + 2, max(0, gc - 1) : gc + 2] = True
+                self._soft, self._soft_key = free, key
+            return self._soft
+        return self.traversable(level)
+
     def _plan(self, level: int, rc) -> np.ndarray:
         p = self.spec.plan_pool
-        free = self.traversable(level)
+        free = self.plan_free(level)
+        cost = None
+        if self.spec.inflation_cost > 0 and level == 0:
+            # within the robot's radius of an obstacle (but not touching it): passable at a price,
+            # so a narrow doorway the map has drawn a little too narrow stays the way through
+            cost = np.where(self.traversable(0), 1.0, 1.0 + self.spec.inflation_cost)
         H, W = self.shape
         if rc is not None:  # the robot's own cell is free, whatever the inflation says
             r, c = rc
@@ -266,10 +314,12 @@ class EgoMap:
         fine = free
         if p > 1:
             free = free.reshape(H // p, p, W // p, p).any(axis=(1, 3))
+        if cost is not None and p > 1:
+            cost = cost.reshape(H // p, p, W // p, p).min(axis=(1, 3))
         gr, gc = self._goal_rc
         gr, gc = gr // p, gc // p
         free[gr, gc] = True
-        d = self._graph.distances(free, gr * (W // p) + gc)
+        d = self._graph.distances(free, gr * (W // p) + gc, cost)
         return _refine(d, p, self.spec.cell, fine) if p > 1 else d
 
     def descent(self, x: float, y: float, n: int) -> list[tuple[int, int]]:
@@ -306,7 +356,7 @@ class EgoMap:
         cells = self.descent(x, y, int(round(4.0 / self.spec.cell)))
         if not cells:
             return True
-        free = self.traversable()
+        free = self.plan_free()
         rc = np.array(cells)
         return bool((~free[rc[:, 0], rc[:, 1]]).any())
 
