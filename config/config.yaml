@@ -58,6 +58,11 @@ models:
     type: map_gru
   cnn_gru:
     type: cnn_gru
+  # Room goals ("go to conferenceRoom_2"): map_gru with the room-graph planner's behaviour command
+  # as an input, trained on the local targets of the labelled demonstrations (evaluate_rooms).
+  behavior_gru:
+    type: map_gru
+    condition: behavior
 default_models: [map_gru]
 
 learning:
@@ -71,3 +76,6 @@ learning:
 evaluation:
   episodes_per_area: 30
   max_steps: 500
+  # room goals ("go to conferenceRoom_2"), per door count; null policies: expert,
+  # mapping_agent+rooms, the default models sent to the room's point, behavior_gru+rooms
+  rooms: {episodes_per_area: 30, policies: null}

@@ -18,7 +18,7 @@ import pytest
 
 from workflow_utils import ROOT, TINY, dry_run, planned_jobs, write_config
 
-LEARNING_RULES = {"train", "dagger", "evaluate", "eval_table"}
+LEARNING_RULES = {"train", "dagger", "evaluate", "eval_table", "evaluate_rooms", "rooms_table"}
 _BUILTIN = (type(None), int, float, bool, str, complex, range, list, tuple, dict, set, frozenset, bytes, bytearray)
 
 
@@ -88,6 +88,7 @@ TABLE = [
     ("learning.epochs", 2, set()),
     ("learning.dagger.rounds", 4, set()),
     ("evaluation.episodes_per_area", 5, set()),
+    ("evaluation.rooms.episodes_per_area", 5, set()),
 ]
 
 # The same edits for the learning and evaluation rules, as the issue asks for them (the BC
@@ -100,7 +101,8 @@ LEARNING_TABLE = [
     ("datasets.rgbd64.width", LEARNING_RULES),
     ("learning.epochs", LEARNING_RULES),
     ("evaluation.episodes_per_area", {"evaluate", "eval_table"}),
-    ("learning.dagger.rounds", {"dagger", "evaluate", "eval_table"}),  # BC is not retrained
+    ("learning.dagger.rounds", {"dagger", "evaluate", "eval_table"}),  # BC is not retrained (nor the room goals)
+    ("evaluation.rooms.episodes_per_area", {"evaluate_rooms", "rooms_table"}),
 ]
 VALUES = {k: v for k, v, _ in TABLE}
 

@@ -34,6 +34,10 @@ def test_tiny_end_to_end_run_then_nothing_to_do(tiny_run):
         assert (d / f"logs/floorplans/{area}.log").stat().st_size > 0
     summary = json.loads((d / "results/eval/rgbd64/cnn_gru/summary.json").read_text())
     assert summary
+    rooms = json.loads((d / "results/eval/rgbd64/rooms/summary.json").read_text())
+    assert set(rooms["test"]["policies"]) == set(TINY["evaluation"]["rooms"]["policies"])
+    assert rooms["test"]["policies"]["expert"]["success"] == 1.0  # the expert reaches every goal room
+    assert (d / "results/eval/rgbd64/rooms/summary.csv").read_text().count("\n") > 2
     # A rerun with nothing changed plans no job.
     assert planned_jobs(d, cfg) == []
 
@@ -48,7 +52,8 @@ def test_changing_one_variant_reruns_only_its_jobs(tiny_run, tmp_path):
     cfg["datasets"]["rgbd64"]["width"] = 40
     changed = write_config(tmp_path / "changed.yaml", cfg)
     rules = sorted({r for r, _ in planned_jobs(d, changed)})
-    assert set(rules) <= {"render", "render_summary", "render_strip", "train", "dagger", "evaluate", "eval_table", "all"}
+    assert set(rules) <= {"render", "render_summary", "render_strip", "train", "dagger", "evaluate", "eval_table",
+                          "evaluate_rooms", "rooms_table", "all"}
     assert {"render", "train", "evaluate"} <= set(rules)
     # Nothing upstream of the renders moves.
     assert not {"synthesize", "ingest_points", "floorplan", "trajectories"} & set(rules)

@@ -23,7 +23,8 @@ TINY = {
     "models": {"cnn_gru": {"encoder_channels": [8, 16], "hidden": 32}},
     "default_models": ["cnn_gru"],
     "learning": {"epochs": 3, "batch_size": 64},
-    "evaluation": {"episodes_per_area": 4, "max_steps": 150, "baselines": ["expert", "random"]},
+    "evaluation": {"episodes_per_area": 4, "max_steps": 150, "baselines": ["expert", "random"],
+                   "rooms": {"episodes_per_area": 3, "policies": ["expert", "cnn_gru+rooms"]}},
 }
 
 

@@ -131,6 +131,7 @@ def validate_config(config: dict, schema_path: str | Path | None = None, where: 
             msg = f"{e.instance!r} is {_TYPE_WORDS.get(_json_type(e.instance), type(e.instance).__name__)}; expected {words}"
         raise ConfigError(f"{where}: config key '{key}': {msg} (see config/README.md)")
     _add_training_floors(config, where)
+    _room_policies_default(config)
     _check_semantics(config, where)
     canonical = _sorted_keys(config)
     config.clear()  # in place: the Snakefile's ``config`` object stays the same object
@@ -199,6 +200,19 @@ def _near(name: str, names: Iterable[str]) -> str:
     return f" (did you mean {near[0]!r}?)" if near else ""
 
 
+def _room_policies_default(cfg: dict) -> None:
+    """``evaluation.rooms.policies: null``: the expert, the classical agent under the room-graph
+    planner, each default model sent to the room's point, each behaviour-conditioned model under
+    the planner."""
+    rooms = (cfg.get("evaluation") or {}).get("rooms")
+    if rooms is None or rooms.get("policies") is not None:
+        return
+    models = cfg.get("models") or {}
+    pols = ["expert", "mapping_agent+rooms"] + [m for m in cfg.get("default_models") or [] if m in models]
+    pols += [f"{m}+rooms" for m, mc in sorted(models.items()) if (mc or {}).get("condition") == "behavior"]
+    rooms["policies"] = pols
+
+
 def learning_in_default_target(cfg: dict) -> bool:
     """Whether the default target trains and evaluates (some default dataset and model)."""
     return bool(cfg.get("default_datasets")) and bool(cfg.get("default_models"))
@@ -236,6 +250,26 @@ def _check_semantics(cfg: dict, where: str) -> None:
             "use a resolution of at most the robot radius (0.05 is the default)"
         )
 
+    models = cfg.get("models") or {}
+    if "rooms" in models:
+        raise ConfigError(f"{where}: config key 'models.rooms': 'rooms' names the room-goal evaluation's folder "
+                          "(results/eval/<dataset>/rooms); give the model another name")
+    for name in cfg.get("default_models") or []:
+        if (models.get(name) or {}).get("condition") == "behavior":
+            raise ConfigError(f"{where}: config key 'default_models' lists {name!r}, a behaviour-conditioned model "
+                              "(models.{name}.condition: behavior): it needs behaviour commands, which only the room-goal "
+                              "evaluation gives; list it in evaluation.rooms.policies as '{name}+rooms' instead".replace("{name}", name))
+    rooms = (cfg.get("evaluation") or {}).get("rooms") or {}
+    if rooms.get("enabled", True) and learning_in_default_target(cfg):
+        for p in rooms.get("policies") or []:
+            base = p.removesuffix("+rooms")
+            if base not in ("expert", "mapping_agent") and base not in models:
+                raise ConfigError(f"{where}: config key 'evaluation.rooms.policies' lists {p!r}: not expert, "
+                                  f"mapping_agent or a model of 'models' ({', '.join(sorted(models))}){_near(base, models)}; "
+                                  "add the model or remove it from the list")
+            if (models.get(base) or {}).get("condition") == "behavior" and not p.endswith("+rooms"):
+                raise ConfigError(f"{where}: config key 'evaluation.rooms.policies' lists {p!r}, a behaviour-conditioned "
+                                  f"model without the room-graph planner; write '{base}+rooms'")
     traj = cfg.get("trajectories") or {}
     if traj:
         n, shards = traj.get("paths_per_area", 1), traj.get("n_shards", 1)

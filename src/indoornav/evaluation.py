@@ -196,6 +196,9 @@ def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: d
         ck = load_checkpoint(path)
         if "inputs" not in (ck.get("model_config") or {}):
             raise CheckpointError(f"{path}: a frame-level policy of an earlier indoornav; delete it and rerun the train rule")
+        if ck["model_config"].get("condition") == "behavior":
+            raise EvaluationError(f"{path}: a behaviour-conditioned policy ({name}) needs the room-graph planner's commands; "
+                                  f"evaluate it with the evaluate_rooms rule (evaluation.rooms.policies: {name}+rooms)")
         pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin, look))
         if ecfg.get("compare_learned_stop"):
             pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin, look))

@@ -13,7 +13,7 @@ Built from a floor plan's ``rooms`` and ``doors`` rasters (``rooms.png``, ``door
   width) for a leaf swung open, and the opening too for the L of frame and leaf;
 * an **edge** joins two rooms that a door joins, or whose free space touches over at least
   ``min_opening`` of boundary away from any door (an opening without a door leaf: rooms
-  joined all the same).
+  joined all the same; its ``center`` is the middle of that boundary).
 
 :func:`room_graph` returns a JSON-ready dict; :func:`save_room_graph` writes
 ``room_graph.json`` beside the floor plan; :func:`draw_room_graph` draws it on a preview.
@@ -113,10 +113,15 @@ def room_graph(plan, radius: float = 0.18, n_view_points: int = 5, reach: float 
             continue
         lo = np.minimum(a[ok], b[ok]).astype(np.int64)
         hi = np.maximum(a[ok], b[ok]).astype(np.int64)
-        key, cnt = np.unique(lo * 65536 + hi, return_counts=True)
-        for kk, c in zip(key, cnt):
+        key, inv, cnt = np.unique(lo * 65536 + hi, return_inverse=True, return_counts=True)
+        rr, cc = np.nonzero(ok)
+        sr = np.bincount(inv, weights=rr + 0.5 * dr)
+        sc = np.bincount(inv, weights=cc + 0.5 * dc)
+        for j, (kk, c) in enumerate(zip(key, cnt)):
             p = (int(kk // 65536), int(kk % 65536))
-            pairs.setdefault(p, {"doors": [], "opening_m": 0.0})["opening_m"] += float(c) * res
+            e = pairs.setdefault(p, {"doors": [], "opening_m": 0.0})
+            e["opening_m"] += float(c) * res
+            e["_sum"] = e.get("_sum", np.zeros(3)) + np.array([sr[j], sc[j], c], np.float64)
     edges = []
     for (a, b), e in sorted(pairs.items()):
         if a not in name_of or b not in name_of:
@@ -126,8 +131,13 @@ def room_graph(plan, radius: float = 0.18, n_view_points: int = 5, reach: float 
             continue
         # a door's width is its own (the free boundary beside an open leaf is the same doorway)
         widths = [doors[i]["width_m"] for i in e["doors"]] or [e["opening_m"]]
-        edges.append({"rooms": [name_of[a], name_of[b]], "doors": e["doors"],
-                      "opening_m": round(e["opening_m"], 4) if opening else 0.0, "width_m": round(max(widths), 4)})
+        edge = {"rooms": [name_of[a], name_of[b]], "doors": e["doors"],
+                "opening_m": round(e["opening_m"], 4) if opening else 0.0, "width_m": round(max(widths), 4)}
+        if opening:  # where the two rooms' free space meets (the portal of a doorless edge)
+            r_, c_, n_ = e["_sum"]
+            ox, oy = plan.pixel_to_world(r_ / n_, c_ / n_)
+            edge["center"] = [round(float(ox), 4), round(float(oy), 4)]
+        edges.append(edge)
     return {"rooms": rooms, "doors": doors, "edges": edges,
             "params": {"radius": radius, "n_view_points": n_view_points, "reach": reach, "min_opening": min_opening}}
 

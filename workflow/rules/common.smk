@@ -232,6 +232,40 @@ def area_map_files(areas):
     return out
 
 
+def room_graph_files(areas):
+    return [f"results/floorplans/{a}/room_graph.json" for a in areas]
+
+
+def train_room_graphs(wildcards):
+    """A behaviour-conditioned model reads the room graphs of its training floors."""
+    m = config["models"].get(wildcards.model) or {}
+    return room_graph_files(train_areas()) if m.get("condition") == "behavior" else []
+
+
+def rooms_cfg():
+    return (config.get("evaluation") or {}).get("rooms") or {}
+
+
+def rooms_enabled():
+    """Room goals need room labels: every evaluated area must come from a scan, not a 2D map."""
+    floors = {*test_areas(), *eval_train_floors()}
+    return bool(rooms_cfg().get("enabled", True)) and not (floors & set(areas_of("rosmap")))
+
+
+def room_models():
+    builtin = ("expert", "mapping_agent")
+    pols = rooms_cfg().get("policies") or []  # filled by validate_config
+    # "<policy>+rooms": driven by the room-graph planner
+    return sorted({p.partition("+")[0] for p in pols} - set(builtin))
+
+
+def room_checkpoints(wildcards):
+    return {
+        m: f"results/models/{wildcards.dataset}/{m}/checkpoint.pt"
+        for m in room_models()
+    }
+
+
 def uses_gpu():
     return 1 if str(learning_cfg().get("device", "auto")).startswith("cuda") else 0
 

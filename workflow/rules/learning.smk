@@ -9,6 +9,7 @@ rule train:
         frames=train_frames,
         dense=train_dense,
         maps=area_map_files(train_areas()),
+        graphs=train_room_graphs,
     output:
         checkpoint="results/models/{dataset}/{model}/checkpoint.pt",
         metrics="results/models/{dataset}/{model}/metrics.csv",

@@ -192,6 +192,7 @@ properties:
         type: {type: string, enum: [cnn_gru, map_gru], default: cnn_gru, description: "cnn_gru - depth CNN + point goal + previous action -> GRU; map_gru - egocentric occupancy / explored / goal / cost-to-go map from depth and pose at two scales -> CNN -> GRU (in the spirit of CMP)."}
         modalities: {type: array, items: {type: string, enum: [depth]}, minItems: 1, default: [depth], description: Image inputs (depth; the map of map_gru is built from depth).}
         use_depth: {type: boolean, default: false, description: "map_gru - also encode the depth frame."}
+        condition: {type: [string, "null"], enum: [behavior, null], default: null, description: "behavior - the room-graph planner's behaviour command is an input and the demonstrations' goal is its local target (the next room's entry point); trained by BC, evaluated by the rooms rule."}
         target: {type: [string, "null"], enum: [goal, subgoal, null], default: null, description: "What the expert's labels aim at - goal (the point goal) or subgoal (the short-term goal of the map planner, map_gru only); null - subgoal for map_gru, goal for cnn_gru."}
         encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Depth CNN, one stride-2 convolution per entry.}
         map_encoder_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [32, 64, 64], description: Map CNN, one stride-2 convolution per entry.}
@@ -208,7 +209,8 @@ properties:
             cell_m: {type: number, exclusiveMinimum: 0, default: 0.1, description: Cell of the map built online (m).}
             scales: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [1, 4], description: Crop cell = cell_m x scale (0.1 m and 0.4 m).}
             size: {type: integer, minimum: 8, default: 32, description: Crop side in cells.}
-            canvas_margin_m: {type: number, minimum: 0, default: 8.0, description: Map canvas around the start and goal (m).}
+            canvas_margin_m: {type: number, minimum: 0, default: 14.0, description: "Map canvas around the start and goal (m; room goals - and the doors of the route)."}
+            inflation_cost: {type: number, minimum: 0, default: 10.0, description: "Soft inflation - cells within the radius of a seen obstacle (not touching it) cost 1 + this per metre; 0 - hard inflation (bumps are always inflated hard)."}
             obstacle_min_z: {type: number, minimum: 0, default: 0.1, description: Depth points this high above the floor (up to robot.height) are obstacles.}
             replan_every: {type: integer, minimum: 1, default: 16, description: "Steps between cost-to-go updates while the map changes (at once when new obstacles block the route ahead, or after a collision)."}
   default_models:
@@ -267,3 +269,17 @@ properties:
       compare_plain: {type: boolean, default: false, description: Also evaluate each network without collision-aware decoding.}
       compare_learned_stop: {type: boolean, default: true, description: "Also evaluate each recurrent network with its own STOP (<name>_learned_stop); the default STOP is the goal sensor's."}
       train_floors: {type: [array, "null"], items: {type: string}, default: null, description: "Training areas evaluated beside the test areas (null - the first of learning.train_areas)."}
+      rooms:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: "Room-goal episodes (go to conferenceRoom_2), the evaluate_rooms rule; in the default target when default_models is not empty."
+        properties:
+          enabled: {type: boolean, default: true}
+          episodes_per_area: {type: integer, minimum: 1, default: 30, description: "Seeded room-goal episodes per area, as evenly as the room graph allows over 1, 2 and 3+ doors."}
+          policies:
+            type: [array, "null"]
+            items: {type: string, pattern: "^[A-Za-z0-9_.-]+(\\+rooms)?$"}
+            minItems: 1
+            default: null
+            description: "expert, mapping_agent or a model of models (sent to the goal room's point); with +rooms - driven by the room-graph planner. A behaviour-conditioned model needs +rooms. null - expert, mapping_agent+rooms, the default_models and every behaviour-conditioned model with +rooms."

@@ -6,7 +6,8 @@ mapper, planner and learned local policy): the egocentric map of :mod:`indoornav
 at two scales (occupied, explored, goal, relative cost-to-go) + the planner's short-term goal
 on that map and the action its heading rule proposes (the classical mapping agent's choice: the
 network learns from the expert when to follow it and when not) + point goal + previous action
-(+ depth when ``use_depth``) -> CNN -> GRU -> logits.
+(+ depth when ``use_depth``) -> CNN -> GRU -> logits. With ``condition: behavior`` the
+behaviour command of the room-graph planner (:mod:`indoornav.nav.roomnav`) is an input too.
 
 Both keep a recurrent state over the episode; :func:`build_model` returns a module with
 ``forward(batch, h) -> (action_logits, behaviour_logits, h)`` over (B, T, ...) sequences.
@@ -21,6 +22,7 @@ import numpy as np
 from ..actions import BEHAVIORS, N_ACTIONS
 
 MODEL_TYPES = ("cnn_gru", "map_gru")
+N_COMMANDS = 4  # the room-graph planner's behaviour commands (indoornav.nav.roomnav.COMMANDS)
 
 
 def goal_features(goal: np.ndarray, goal_scale: float) -> np.ndarray:
@@ -71,7 +73,8 @@ def build_model(mcfg: dict[str, Any]):
                 enc, n = _conv_stack(c, mcfg["map_encoder_channels"], (s, s), first_kernel=3)
                 self.encoders["egomap"] = nn.Sequential(enc, nn.Linear(n, h), nn.ReLU(inplace=True))
                 width += h
-            self.goal_fc = nn.Sequential(nn.Linear(10 if "egomap" in inputs else 3, 32), nn.ReLU(inplace=True))
+            n_goal = (10 if "egomap" in inputs else 3) + (N_COMMANDS if "command" in inputs else 0)
+            self.goal_fc = nn.Sequential(nn.Linear(n_goal, 32), nn.ReLU(inplace=True))
             self.prev_emb = nn.Embedding(N_ACTIONS + 1, 16)
             self.fuse = nn.Sequential(nn.Linear(width + 48, h), nn.ReLU(inplace=True))
             self.gru = nn.GRU(h, h, batch_first=True)
@@ -90,6 +93,8 @@ def build_model(mcfg: dict[str, Any]):
                 parts.append(self.encoders["egomap"](x.reshape(B * T, *x.shape[2:])).reshape(B, T, -1))
             if "egomap" in self.encoders:
                 goal = torch.cat([goal, batch["subgoal"], batch["plan_action"]], dim=-1)
+            if "command" in batch:
+                goal = torch.cat([goal, batch["command"]], dim=-1)
             parts.append(self.goal_fc(goal))
             parts.append(self.prev_emb(batch["prev_action"]))
             z = self.fuse(torch.cat(parts, dim=-1))
@@ -121,6 +126,12 @@ def to_batch(arrs: dict, mcfg: dict, device=None) -> dict:
         out["egomap"] = torch.from_numpy(np.ascontiguousarray(np.asarray(arrs["egomap"], np.float32) / 255.0))
         out["subgoal"] = torch.from_numpy(goal_features(arrs["subgoal"], 1.0))
         out["plan_action"] = torch.from_numpy(np.eye(N_ACTIONS, dtype=np.float32)[np.asarray(arrs["plan_action"], np.int64)])
+    if "command" in mcfg["inputs"]:
+        cmd = np.asarray(arrs["command"], np.int64)
+        onehot = np.zeros(cmd.shape + (N_COMMANDS,), np.float32)
+        ok = (cmd >= 0) & (cmd < N_COMMANDS)
+        onehot[ok, cmd[ok]] = 1.0  # no command (-1): all zeros
+        out["command"] = torch.from_numpy(onehot)
     if device is not None:
         out = {k: v.to(device) for k, v in out.items()}
     return out

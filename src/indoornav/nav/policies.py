@@ -27,10 +27,19 @@ class Policy:
     name = "policy"
     needs_obs = False
     modalities: tuple[str, ...] = ()
+    map_extent: list | None = None  # per episode, points the robot's map must hold (room goals)
 
     def reset(self, world, episodes: Sequence, seed: int) -> None:
         self.world = world
         self.episodes = list(episodes)
+
+    def set_goal(self, i: int, xy) -> None:
+        """Move the point goal of episode ``i`` (a room-graph planner's next local target)."""
+        e = self.episodes[i]
+        e.goal_x, e.goal_y = float(xy[0]), float(xy[1])
+
+    def _extent(self, i: int):
+        return None if self.map_extent is None else self.map_extent[i]
 
     def act(self, idx: np.ndarray, poses: np.ndarray, prev_action: np.ndarray, obs: dict | None) -> np.ndarray:
         raise NotImplementedError
@@ -156,7 +165,18 @@ class RecurrentNetPolicy(Policy):
         self.maps = None
         if self.map_spec is not None:
             self.maps = [EgoMap(self.map_spec, (e.start_x, e.start_y), (e.goal_x, e.goal_y), self.camera,
-                                graph_cache=self._graphs) for e in self.episodes]
+                                graph_cache=self._graphs, extent=self._extent(i)) for i, e in enumerate(self.episodes)]
+        self.command = np.full(n, -1, np.int64)
+
+    def set_goal(self, i, xy):
+        super().set_goal(i, xy)
+        if self.maps is not None:
+            self.maps[i].set_goal(xy)
+
+    def set_command(self, i: int, command: int) -> None:
+        """The behaviour command of episode ``i`` (:data:`indoornav.nav.roomnav.COMMANDS`), read
+        by a network trained with ``condition: behavior``."""
+        self.command[i] = int(command)
 
     def act(self, idx, poses, prev_action, obs):
         from .models import to_batch
@@ -170,6 +190,8 @@ class RecurrentNetPolicy(Policy):
         bumped = [self.memory.observe(int(i), poses[k], int(prev_action[k])) for k, i in enumerate(idx)]
         if "depth" in self.inputs:
             arrs["depth"] = depth[:, None]
+        if "command" in self.inputs:
+            arrs["command"] = self.command[idx][:, None]
         if self.maps is not None:
             feats, sub, pa = [], [], []
             for k, i in enumerate(idx):
@@ -222,9 +244,13 @@ class MappingAgent(Policy):
 
     def reset(self, world, episodes, seed):
         super().reset(world, episodes, seed)
-        self.maps = [EgoMap(self.spec, (e.start_x, e.start_y), (e.goal_x, e.goal_y), self.camera, graph_cache=self._graphs)
-                     for e in self.episodes]
+        self.maps = [EgoMap(self.spec, (e.start_x, e.start_y), (e.goal_x, e.goal_y), self.camera, graph_cache=self._graphs,
+                            extent=self._extent(i)) for i, e in enumerate(self.episodes)]
         self.memory = CollisionMemory(len(self.episodes), world.space.turn_angle)
+
+    def set_goal(self, i, xy):
+        super().set_goal(i, xy)
+        self.maps[i].set_goal(xy)
 
     def act(self, idx, poses, prev_action, obs):
         depth = obs["depth"]
@@ -255,6 +281,10 @@ class ExpertPolicyAdapter(Policy):
     def reset(self, world, episodes, seed):
         super().reset(world, episodes, seed)
         self.experts = [world.expert((e.goal_x, e.goal_y), (e.start_x, e.start_y)) for e in self.episodes]
+
+    def set_goal(self, i, xy):
+        super().set_goal(i, xy)
+        self.experts[i] = self.world.expert((float(xy[0]), float(xy[1])))  # plans from the next pose it is asked about
 
     def act(self, idx, poses, prev_action, obs):
         return np.array([self.experts[i].act(float(p[0]), float(p[1]), float(p[2])) for i, p in zip(idx, poses)], np.int64)

@@ -48,6 +48,7 @@ class Sequences:
     egomap: np.ndarray | None = None  # (N, C, S, S) uint8
     subgoal: np.ndarray | None = None  # (N, 2) short-term goal of the map's planner (rho, phi)
     plan_action: np.ndarray | None = None  # (N,) the action the map's planner proposes (heading rule)
+    command: np.ndarray | None = None  # (N,) behaviour command (roomnav.COMMANDS) of a behaviour-conditioned policy
 
     @property
     def n_episodes(self) -> int:
@@ -121,7 +122,7 @@ class SequenceBuilder:
         }
         dtypes = {"goal": np.float64, "prev_action": np.int64, "action": np.int64, "ties": bool, "behavior": np.int64,
                   "pose": np.float64, "depth": np.uint16, "egomap": np.uint8, "subgoal": np.float64,
-                  "plan_action": np.int64}
+                  "plan_action": np.int64, "command": np.int64}
         for name, dt in dtypes.items():
             if order and name in self.eps[order[0]]:
                 out[name] = np.concatenate([np.asarray(self.eps[e][name], dt).reshape(len(self.eps[e][name]), *np.shape(self.eps[e][name][0])) for e in order])
@@ -179,6 +180,8 @@ def _padded(seqs: Sequences, episodes, t0: int, T: int, mcfg: dict) -> tuple[dic
         arrs["egomap"] = seqs.egomap[idx]
         arrs["subgoal"] = seqs.subgoal[idx]
         arrs["plan_action"] = seqs.plan_action[idx]
+    if "command" in mcfg["inputs"]:
+        arrs["command"] = seqs.command[idx]
     return arrs, mask, seqs.action[idx], seqs.ties[idx], seqs.behavior[idx]
 
 

@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 MODEL_DEFAULTS: dict[str, Any] = {
     "type": "cnn_gru",  # cnn_gru (depth) or map_gru (egocentric map)
     "target": None,  # what the labels aim at: goal (the point goal) or subgoal (the map planner's short-term goal); None: by type
+    "condition": None,  # behavior: the room-graph planner's behaviour command is an input, the goal its local target
     "use_depth": False,  # map_gru: also encode the depth frame
     "use_prev_action": True,  # feed the previous action (imitation learns to copy it: see config/README)
     "encoder_channels": [32, 64, 64],
@@ -48,8 +49,8 @@ MODEL_DEFAULTS: dict[str, Any] = {
     "aux_weight": 0.2,
     "max_depth": 10.0,
     "goal_scale": 5.0,
-    "map": {"cell_m": 0.1, "scales": [1, 4], "size": 32, "canvas_margin_m": 8.0, "obstacle_min_z": 0.1,
-            "replan_every": 16},
+    "map": {"cell_m": 0.1, "scales": [1, 4], "size": 32, "canvas_margin_m": 14.0, "obstacle_min_z": 0.1,
+            "replan_every": 16, "inflation_cost": 10.0},
 }
 
 LEARNING_DEFAULTS: dict[str, Any] = {
@@ -83,6 +84,10 @@ def model_config(cfg: dict | None, where: str = "models.<name>") -> dict[str, An
     if out["target"] == "subgoal" and out["type"] != "map_gru":
         raise LearningError(f"{where}.target = subgoal needs type map_gru (only it has a map planner); use target: goal")
     out["inputs"] = ["depth"] if out["type"] == "cnn_gru" else (["egomap", "depth"] if out["use_depth"] else ["egomap"])
+    if out["condition"] not in (None, "behavior"):
+        raise LearningError(f"{where}.condition = {out['condition']!r}: expected behavior or null")
+    if out["condition"] == "behavior":
+        out["inputs"].append("command")
     out["modalities"] = ["depth"]
     for key in ("hidden",):
         if int(out[key]) < 1:
@@ -149,6 +154,7 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
         cmaps[area] = ClearanceMap.from_floorplan(FloorPlan.load(files["floorplan"]), float(robot.get("radius", 0.18)), margin)
         dense[area] = _dense_paths(files["dense"])
     spec = MapSpec.from_config(mcfg, robot, margin) if "egomap" in mcfg["inputs"] else None
+    tasks = _room_tasks(plans, config) if "command" in mcfg["inputs"] else None
     b = SequenceBuilder()
     n = same = tied = gaps = 0
     keys = data.path_key
@@ -167,6 +173,7 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
         pose = data.pose[s:e]
         gx, gy = float(path[-1, 0]), float(path[-1, 1])
         expert = PathExpert(cmaps[area], (gx, gy), space, success, lookahead, path=path)
+        local = _local_targets(tasks[area], pose, data.behavior[s:e], (gx, gy)) if tasks is not None else None
         for j in range(e - s):
             i = s + j
             a, ties = expert.label(*pose[j])
@@ -178,6 +185,8 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
             ties[act] = True  # the stored action is the demonstration's own choice
             step_arr = {"goal": data.goal[i], "prev_action": int(data.prev_action[i]), "action": act, "ties": ties,
                         "behavior": int(data.behavior[i]), "pose": pose[j], "depth": data.depth[i]}
+            if local is not None:
+                step_arr["goal"], step_arr["command"] = local[0][j], int(local[1][j])
             b.add(key, key, area, **step_arr)
     if n == 0:
         raise ValueError(f"no demonstration frames of the training areas {sorted(plans)} in {list(map(str, frames))}")
@@ -203,6 +212,63 @@ def demonstrations(frames: Sequence[str | os.PathLike], plans: dict[str, dict], 
     if "depth" not in mcfg["inputs"]:
         seqs.depth = None
     return seqs, stats
+
+
+def _room_tasks(plans: dict[str, dict], config: dict) -> dict:
+    """The :class:`~indoornav.nav.roomnav.RoomTask` of each training area (its room graph from
+    ``room_graph.json`` beside the floor plan, else built)."""
+    from ..evaluation import load_world
+    from ..roomgraph import load_room_graph, room_graph
+    from .roomnav import RoomTask
+
+    out = {}
+    radius = float((config.get("robot") or {}).get("radius", 0.18))
+    for area, files in plans.items():
+        world = load_world(files["floorplan"], config, area)
+        f = Path(files["floorplan"]) / "room_graph.json"
+        graph = load_room_graph(f) if f.is_file() else room_graph(world.plan, radius)
+        out[area] = RoomTask(world, graph)
+    return out
+
+
+def _local_targets(task, poses: np.ndarray, behaviors: np.ndarray, goal) -> tuple[np.ndarray, np.ndarray]:
+    """Per step of a demonstration: the (rho, phi) of the room-graph planner's local target and
+    the behaviour command (:mod:`indoornav.nav.roomnav`).
+
+    The rooms are the room labels along the path (a step outside every room keeps the room
+    before); the target of a step in room R is the entry point of the next room of the path
+    across the door nearest where the path passes into it, the path's goal in its last room.
+    The command is the step's behaviour label (a turn in place: what the robot does in that
+    room), as the expert executed it."""
+    from ..actions import BEHAVIORS
+    from ..trajectories import _carry_rooms
+    from .policies import point_goal
+    from .roomnav import COMMAND_ID, command_of_label
+
+    n = len(poses)
+    ids = {v: k for k, v in task.names.items()}
+    rid = np.array([ids.get(task.room_at(float(x), float(y)), 0) for x, y in poses[:, :2]], np.int64)
+    rid = _carry_rooms(rid)
+    names = [task.names.get(int(r), "") for r in rid]
+    tx = np.full(n, float(goal[0]))
+    ty = np.full(n, float(goal[1]))
+    change = np.flatnonzero(rid[1:] != rid[:-1]) + 1  # first step in the next room
+    seg_start = np.r_[0, change]
+    for k, j0 in enumerate(seg_start):
+        j1 = change[k] if k < len(change) else n
+        if j1 >= n:
+            break
+        a, b = names[j0], names[j1]
+        if a and b and task.portals.get((a, b)):
+            x, y, _ = task.entry_point(a, b, (float(poses[j1, 0]), float(poses[j1, 1])))
+        else:  # the room graph has no edge there: the first pose in the next room
+            x, y = float(poses[j1, 0]), float(poses[j1, 1])
+        tx[j0:j1], ty[j0:j1] = x, y
+    rho, phi = point_goal(poses[:, 0], poses[:, 1], poses[:, 2], tx, ty)
+    cmd = np.array([COMMAND_ID[command_of_label(BEHAVIORS[int(bh)] if 0 <= int(bh) < len(BEHAVIORS) else "",
+                                                task.types.get(nm) == "hallway")] for bh, nm in zip(behaviors, names)],
+                   np.int64)
+    return np.stack([rho, phi], 1), cmd
 
 
 def subgoal_labels(cmap, poses: np.ndarray, subgoals: np.ndarray, stop: np.ndarray, space: ActionSpace,
@@ -245,12 +311,16 @@ def add_maps(seqs: Sequences, spec, camera, forward_step: float = 0.25, lookahea
     for e in range(seqs.n_episodes):
         sl = seqs.episode(e)
         pose, prev = seqs.pose[sl], seqs.prev_action[sl]
-        rho, phi = seqs.goal[sl][0]
-        x, y, yaw = pose[0]
-        goal = (x + rho * math.cos(yaw + phi), y + rho * math.sin(yaw + phi))
-        m = EgoMap(spec, (x, y), goal, camera, graph_cache=graphs)
+        g = seqs.goal[sl]
+        # the goal of each step (it moves for a behaviour-conditioned policy: the local targets)
+        goals = np.stack([pose[:, 0] + g[:, 0] * np.cos(pose[:, 2] + g[:, 1]),
+                          pose[:, 1] + g[:, 0] * np.sin(pose[:, 2] + g[:, 1])], 1)
+        x, y = pose[0, :2]
+        moves = bool((np.hypot(*(goals - goals[0]).T) > 1e-6).any())
+        m = EgoMap(spec, (x, y), goals[0], camera, graph_cache=graphs, extent=goals if moves else None)
         memory = CollisionMemory(1, turn)
         for j in range(len(pose)):
+            m.set_goal(goals[j])
             bumped = memory.observe(0, pose[j], int(prev[j]))
             f, sg, a = map_step(m, memory, 0, bumped, seqs.depth[sl][j], pose[j], forward_step, lookahead, turn)
             memory.remember(0, pose[j])
@@ -336,6 +406,10 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
     from .mapping import camera_from_dataset
     from .policies import RecurrentNetPolicy
 
+    mc = (config.get("models") or {}).get(model_name) or {}
+    if mc.get("condition") == "behavior":
+        raise LearningError(f"models.{model_name}: DAgger of a behaviour-conditioned policy is not built (its labels need "
+                            "the room-graph planner in the loop); it is trained by behaviour cloning only")
     seed = int(config.get("seed", 0))
     lall = config.get("learning") or {}
     lcfg = learning_config(lall)
