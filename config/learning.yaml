@@ -25,6 +25,9 @@ models:
     type: map_gru
   cnn_gru:
     type: cnn_gru
+  behavior_gru:
+    type: map_gru
+    condition: behavior
 default_models: [map_gru]
 
 learning:
@@ -39,3 +42,6 @@ learning:
 evaluation:
   episodes_per_area: 100
   compare_learned_stop: false # reported by the default run; halves the evaluation here
+  # room goals: the behaviour policy under the room-graph planner against map_gru sent to the
+  # room's point (the classical agent's rows are the default run's)
+  rooms: {episodes_per_area: 30, policies: [expert, map_gru, behavior_gru+rooms]}

@@ -115,6 +115,20 @@ def test_plan_prints_strict_json(demo, capsys, monkeypatch):
     assert seq[0] == "turn_in_place" and seq[-1] == "stop" and "cross_doorway" in seq
     assert sum(b["steps"] for b in info["behaviors"]) == info["n_steps"]
     assert info["behaviors"][-1]["room"] == "office_1"
+    # the goal was a room: the room-goal episode, against the plan's true geometry
+    rg = info["room_goal"]
+    assert rg["route"] == ["hallway_1", "office_1"] and rg["doors"] == 1
+    assert [b["behavior"] for b in rg["instructions"]] == ["follow_hallway", "cross_doorway", "stop"]
+    door = rg["instructions"][1]
+    assert door["kind"] == "enter" and 1.5 <= door["doorway"][0] <= 2.5 and 1.7 <= door["doorway"][1] <= 2.5
+    ex, ey = door["entry_point"]
+    assert 0.5 + 0.18 <= ex <= 3.5 - 0.18 and 2.15 + 0.18 <= ey <= 5.5 - 0.18  # inside office_1, off its walls
+    px, py = rg["room_point"]
+    assert 2.15 + 0.18 <= py <= 5.5 and 0.5 <= px <= 3.5
+    sx, sy = info["start"]
+    # the nearest cell of the room is just through the doorway (its label starts at y = 2.15)
+    assert 2.15 - sy - 0.05 <= rg["geodesic_to_room_m"] <= info["geodesic_m"]
+    assert rg["text"] == "follow hallway_1, enter office_1; stop in office_1"
 
 
 def test_strict_json_has_no_nan_or_infinity():

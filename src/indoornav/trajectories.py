@@ -708,7 +708,23 @@ def plan_single(plan_dir: str | os.PathLike, start: str, goal: str, out_prefix: 
     info["behaviors"] = behavior_segments(t_steps.column("behavior").to_pylist(), t_steps.column("room_name").to_pylist())
     if plan.rooms is not None and plan.room_names:
         info["rooms"] = room_route(plan_dir, plan, radius, s, g)
+        if goal in set(plan.room_names.values()):  # "--goal conferenceRoom_1": the room-goal episode too
+            info["room_goal"] = room_goal(plan_dir, plan, radius, params.margin, space, success, s, goal)
     return info
+
+
+def room_goal(plan_dir, plan: FloorPlan, radius: float, margin: float, space: ActionSpace, success: float, start_xy,
+              goal_room: str) -> dict[str, Any]:
+    """The room-goal episode of ``indoornav plan --goal <room>``: the route on the room graph,
+    the room's point and geodesic, the behaviour sequence (:func:`indoornav.nav.roomnav.room_goal_instructions`)."""
+    from .nav.roomnav import RoomTask, room_goal_instructions
+    from .nav.world import World
+    from .roomgraph import load_room_graph, room_graph
+
+    f = Path(plan_dir) / "room_graph.json"
+    graph = load_room_graph(f) if f.is_file() else room_graph(plan, radius)
+    world = World(plan, radius, space, success, margin=margin)
+    return room_goal_instructions(RoomTask(world, graph), float(start_xy[0]), float(start_xy[1]), goal_room)
 
 
 def behavior_segments(behaviors: list[str], rooms: list[str]) -> list[dict[str, Any]]:

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..artifacts import derive_seed, versions, write_json_atomic, write_parquet_atomic, write_png_atomic
 from .policies import ExpertPolicyAdapter, MappingAgent, Policy
-from .roomnav import COMMAND_ID, COMMANDS, PointGoalAgent, RoomGraphAgent, RoomTask, command_of_label, room_records, summarize_rooms
+from .roomnav import COMMAND_ID, COMMANDS, PointGoalAgent, RoomGraphAgent, RoomTask, command_of_label, room_records, segment_kind, summarize_rooms
 from .sim import simulate
 from .world import EvaluationError
 
@@ -66,11 +66,6 @@ def room_models(rcfg: dict) -> list[str]:
     return sorted({str(p).removesuffix("+rooms") for p in rcfg["policies"]} - set(BUILTIN))
 
 
-def _segment_kind(types: dict[str, str], a: str, b: str) -> str:
-    ha, hb = types.get(a) == "hallway", types.get(b) == "hallway"
-    return "hallway" if ha and hb else "exit" if hb else "enter" if ha else "room"
-
-
 def segment_rows(task: RoomTask, agent: RoomGraphAgent) -> list[dict]:
     """One row per door of each episode's route: its kind and whether the agent got through."""
     rows = []
@@ -78,7 +73,7 @@ def segment_rows(task: RoomTask, agent: RoomGraphAgent) -> list[dict]:
         route = st["route"]
         for k, (a, b) in enumerate(zip(route[:-1], route[1:])):
             rows.append({"episode_id": int(e.episode_id), "segment": k, "from": a, "to": b,
-                         "kind": _segment_kind(task.types, a, b), "passed": bool(st["k"] >= k + 1)})
+                         "kind": segment_kind(task.types, a, b), "passed": bool(st["k"] >= k + 1)})
     return rows
 
 

@@ -288,6 +288,52 @@ class RoomTask:
         return "follow_hallway" if hallway else "traverse_room"
 
 
+def segment_kind(types: dict[str, str], a: str, b: str) -> str:
+    """What passing from room ``a`` into ``b`` is: exit (into a hallway), enter (from one),
+    hallway (hallway to hallway) or room (room to room)."""
+    ha, hb = types.get(a) == "hallway", types.get(b) == "hallway"
+    return "hallway" if ha and hb else "exit" if hb else "enter" if ha else "room"
+
+
+def room_goal_instructions(task: RoomTask, x: float, y: float, goal_room: str) -> dict:
+    """The room-goal episode from ``(x, y)`` to ``goal_room`` as the room-graph planner runs it:
+    the route, the goal room's point and the geodesic to the room, and the behaviour sequence
+    (traverse / follow the hallway, cross the doorway into the next room at its entry point,
+    ..., stop in the goal room) with a one-line text."""
+    if goal_room not in task.ids:
+        raise EvaluationError(f"room {goal_room!r} is not in the room graph (rooms: {', '.join(sorted(task.ids))})")
+    start = task.room_at(x, y)
+    gx, gy, d0 = task.room_point(goal_room, x, y)
+    out: dict = {"start_room": start, "goal_room": goal_room, "room_point": [round(gx, 4), round(gy, 4)],
+                 "geodesic_to_room_m": round(d0, 4) if math.isfinite(d0) else None}
+    route = task.route(start, goal_room) if start else None
+    out["route"], out["doors"] = route, (None if route is None else len(route) - 1)
+    steps: list[dict] = []
+    words: list[str] = []
+    if route is not None:
+        near = (x, y)
+        for a, b in zip(route[:-1], route[1:]):
+            hall = task.types.get(a) == "hallway"
+            steps.append({"behavior": "follow_hallway" if hall else "traverse_room", "room": a})
+            if not task.portals.get((a, b)):
+                steps.append({"behavior": "cross_doorway", "from": a, "to": b, "kind": segment_kind(task.types, a, b)})
+                words.append(f"{'follow' if hall else 'cross'} {a} into {b}")
+                continue
+            ex, ey, p = task.entry_point(a, b, near)
+            tx, ty = task.threshold(a, b, p)
+            kind = segment_kind(task.types, a, b)
+            steps.append({"behavior": "cross_doorway", "from": a, "to": b, "kind": kind,
+                          "doorway": [round(tx, 4), round(ty, 4)], "entry_point": [round(ex, 4), round(ey, 4)]})
+            words.append({"exit": f"leave {a} for {b}", "enter": f"follow {a}, enter {b}",
+                          "hallway": f"follow {a} into {b}", "room": f"go through {a} into {b}"}[kind])
+            near = (ex, ey)
+        steps.append({"behavior": "stop", "room": goal_room})
+        words.append(f"stop in {goal_room}")
+    out["instructions"] = steps
+    out["text"] = "; ".join(words) if route is not None else f"no route from {start or 'here'} to {goal_room}"
+    return out
+
+
 class RoomGraphAgent(Policy):
     """The room-graph planner over a point-goal policy (see the module docstring)."""
 

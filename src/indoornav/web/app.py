@@ -648,6 +648,7 @@ def create_app(results: str | Path = "results", config: dict[str, Any] | None = 
             "plan_time_s": info["plan_time_s"], "wall_s": wall,
             "median_clearance_m": float(prow["median_clearance_m"]), "min_clearance_m": float(prow["min_clearance_m"]),
             "rooms": [str(r) for r in (prow["rooms"] if prow["rooms"] is not None else [])],
+            "room_goal": info.get("room_goal"),
             "path": np.round(dense, 4).tolist(), "steps": steps, "keyframes": keyframes,
             "downloads": {ext: f"/api/area/{name}/single/{key}.{ext}" for ext in DOWNLOADS},
             "cli": cli_command(s, name, start, goal, yaw, out),

@@ -186,6 +186,12 @@ function drawResult(doc) {
   $("plantime").textContent = `${fmt(doc.plan_time_s * 1000, "ms", 0)} (OMPL + smoothing; server ${fmt(doc.wall_s * 1000, "ms", 0)})`;
   $("nsteps").textContent = String(doc.n_steps);
   $("rooms").textContent = doc.rooms.length ? doc.rooms.join(" \u2192 ") : "\u2014";
+  const rg = doc.room_goal;
+  show($("roomgoal-row"), !!rg);
+  if (rg) {
+    $("roomgoal").textContent = `${rg.text} (${rg.doors === null ? "no route" : rg.doors + " door" + (rg.doors === 1 ? "" : "s")}, ` +
+      `${fmt(rg.geodesic_to_room_m, "m")} to the room)`;
+  }
   for (const [id, ext] of [["dl-parquet", "parquet"], ["dl-paths", "paths.parquet"], ["dl-dense", "dense.parquet"],
     ["dl-json", "json"], ["dl-png", "png"]]) {
     $(id).href = doc.downloads[ext];
