@@ -249,7 +249,9 @@ def rooms_cfg():
 def rooms_enabled():
     """Room goals need room labels: every evaluated area must come from a scan, not a 2D map."""
     floors = {*test_areas(), *eval_train_floors()}
-    return bool(rooms_cfg().get("enabled", True)) and not (floors & set(areas_of("rosmap")))
+    return bool(rooms_cfg().get("enabled", True)) and not (
+        floors & set(areas_of("rosmap"))
+    )
 
 
 def room_models():

@@ -37,7 +37,10 @@ rule evaluate:
     params:
         areas=test_areas(),
         train_floors=eval_train_floors(),
-        config=lambda wc: sim_config(wc, "evaluation", "learning"),
+        config=lambda wc: {
+            **sim_config(wc, "evaluation", "learning"),
+            "evaluation": picked(config["evaluation"], drop=("rooms",)),
+        },
         policies=lambda wc: list(eval_checkpoints(wc)),
     script:
         "../scripts/evaluate.py"
