@@ -108,12 +108,12 @@ def _policy(spec: str, nets: dict[str, Callable[[], Policy]], camera, robot, mar
 
 
 def evaluate_rooms_area(world, task: RoomTask, specs, make_policy, seed: int, renderer, n_episodes: int,
-                        max_steps: int):
+                        max_steps: int, max_geodesic: float = float("inf")):
     """Every policy on the same room-goal episodes of one area: (episode rows, segment rows,
     confusion per policy, rollouts)."""
     import pandas as pd
 
-    episodes = task.sample_episodes(n_episodes, derive_seed(seed, "rooms", world.area))
+    episodes = task.sample_episodes(n_episodes, derive_seed(seed, "rooms", world.area), max_geodesic=max_geodesic)
     rows, segs, conf, rollouts = [], [], {}, {}
     for spec in specs:
         inner = make_policy(spec)
@@ -212,7 +212,7 @@ def evaluate_rooms_stage(checkpoints: dict[str, str | os.PathLike], areas: dict[
             renderer = make_renderer(files["mesh"], files["labels"], world.plan, dcfg, robot, int(ecfg["nthreads"]))
         df, seg, conf, rollouts = evaluate_rooms_area(
             world, task, list(rcfg["policies"]), lambda s: _policy(s, nets, camera, robot, margin, look), seed, renderer,
-            rcfg["episodes_per_area"], ecfg["max_steps"])
+            rcfg["episodes_per_area"], ecfg["max_steps"], ecfg["max_geodesic_m"])
         df.insert(1, "split", split)
         meta = {"seed": seed, "area": area, "split": split, "versions": versions()}
         write_parquet_atomic(df, out_dir / f"{area}.parquet", metadata=meta)

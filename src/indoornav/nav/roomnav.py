@@ -229,9 +229,11 @@ class RoomTask:
         return float(v[0]), float(v[1])
 
     # -- episodes ---------------------------------------------------------------------------
-    def sample_episodes(self, n: int, seed: int, max_tries: int = 200) -> list[RoomEpisode]:
+    def sample_episodes(self, n: int, seed: int, max_tries: int = 200, max_geodesic: float = math.inf) -> list[RoomEpisode]:
         """``n`` seeded episodes, as evenly as the graph allows over 1, 2 and 3+ doors: a random
-        valid start in a room, a random goal room at that many doors, reachable."""
+        valid start in a room, a random goal room at that many doors, reachable within
+        ``max_geodesic`` (the point-goal episodes' bound: on a large floor a room 16 doors and
+        97 m away is beyond the expert's 500 steps)."""
         import cv2
 
         rng = np.random.default_rng(seed)
@@ -262,7 +264,7 @@ class RoomTask:
                     continue
                 goal = cand[int(rng.integers(len(cand)))]
                 gx, gy, d0 = self.room_point(goal, float(sx), float(sy))
-                if not np.isfinite(d0) or d0 <= 0:
+                if not np.isfinite(d0) or d0 <= 0 or d0 > max_geodesic:
                     continue
                 yaw = float(rng.uniform(-math.pi, math.pi))
                 ep = RoomEpisode(k, float(sx), float(sy), yaw, sroom, goal, int(hops[goal]), gx, gy, d0)
