@@ -117,7 +117,8 @@ class _CountingRandom(RandomPolicy):
 
 def test_room_graph_planner_over_the_expert_reaches_every_goal_room_and_stops_only_there(floor):
     task, world = floor["task"], floor["world"]
-    eps = task.sample_episodes(6, 21)
+    eps = task.sample_episodes(6, 21, max_geodesic=30.0)
+    assert max(e.geodesic for e in eps) <= 30.0
     agent = RoomGraphAgent(ExpertPolicyAdapter(), lambda w: task)
     ro = simulate(world, eps, agent, 1, None, 600)
     recs = room_records(task, eps, ro)
@@ -143,7 +144,7 @@ def test_local_targets_follow_the_path_through_its_rooms(floor):
     from indoornav.nav.training import _local_targets
 
     task, world = floor["task"], floor["world"]
-    e = next(e for e in task.sample_episodes(6, 21) if e.doors >= 2)
+    e = next(e for e in task.sample_episodes(6, 21, max_geodesic=30.0) if e.doors >= 2)
     ro = simulate(world, [e], RoomGraphAgent(ExpertPolicyAdapter(), lambda w: task), 4, None, 600)
     actions = np.asarray(ro.actions[0])
     poses = np.asarray(ro.paths[0][: len(actions)])  # the pose of each step (STOP adds none)

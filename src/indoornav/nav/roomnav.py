@@ -244,9 +244,12 @@ class RoomTask:
         sizes[0] = 0
         main = lab == int(np.argmax(sizes))
         rooms_px = self.plan.rooms
-        starts = np.argwhere(main & np.isin(rooms_px, list(self.ids.values())))
-        if not len(starts):
+        # a start room drawn uniformly (a hallway is not more likely for being large), then a cell
+        cells = {nm: np.argwhere(main & self.region(nm)) for nm in sorted(self.ids)}
+        cells = {nm: c for nm, c in cells.items() if len(c)}
+        if not cells:
             raise EvaluationError("no valid start position inside a room")
+        start_rooms = sorted(cells)
         reach = {nm: bool((self.region(nm) & main).any()) for nm in self.ids}
         out: list[RoomEpisode] = []
         for k in range(n):
@@ -255,7 +258,8 @@ class RoomTask:
             for t in range(max_tries):
                 # after many misses, any door count (a graph without rooms 3 doors apart)
                 bins = [want] if t < max_tries // 2 else list(range(len(DOOR_BINS)))
-                s = starts[rng.integers(len(starts))]
+                room = start_rooms[int(rng.integers(len(start_rooms)))]
+                s = cells[room][rng.integers(len(cells[room]))]
                 sx, sy = self.plan.pixel_to_world(s[0], s[1])
                 sroom = self.names[int(rooms_px[s[0], s[1]])]
                 hops = self._hops(sroom)
