@@ -207,6 +207,25 @@ def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: d
     return pols
 
 
+def stage_setup(config: dict, dataset: str, stage: str) -> tuple[dict, int, dict, dict, dict, dict]:
+    """What the simulator-driven stages start with: (evaluation keys, seed, the dataset's camera
+    keys, robot, trajectories and learning sections); OMPL seeded for ``stage``, torch threads set."""
+    from .planning import seed_ompl
+
+    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
+    seed = int(config.get("seed", 0))
+    seed_ompl(derive_seed(seed, stage, dataset))
+    dcfg = (config.get("datasets") or {}).get(dataset)
+    if dcfg is None:
+        raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the online renders)")
+    lcfg = config.get("learning") or {}
+    if int(lcfg.get("num_threads") or 0) > 0:
+        import torch
+
+        torch.set_num_threads(int(lcfg["num_threads"]))
+    return ecfg, seed, dcfg, config.get("robot") or {}, config.get("trajectories") or {}, lcfg
+
+
 def evaluate_stage(
     checkpoints: dict[str, str | os.PathLike],
     areas: dict[str, dict[str, str]],
@@ -228,22 +247,9 @@ def evaluate_stage(
 
     from .nav.mapping import camera_from_dataset
     from .nav.policies import MappingAgent
-    from .planning import seed_ompl
 
-    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
-    seed = int(config.get("seed", 0))
-    seed_ompl(derive_seed(seed, "evaluate", dataset))
-    dcfg = (config.get("datasets") or {}).get(dataset)
-    if dcfg is None:
-        raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the online renders)")
-    robot = config.get("robot") or {}
-    traj = config.get("trajectories") or {}
-    lcfg = config.get("learning") or {}
+    ecfg, seed, dcfg, robot, traj, lcfg = stage_setup(config, dataset, "evaluate")
     device = str(lcfg.get("device", "auto"))
-    if int(lcfg.get("num_threads") or 0) > 0:
-        import torch
-
-        torch.set_num_threads(int(lcfg["num_threads"]))
     out_dir = Path(out_dir)
     nets = network_policies(checkpoints, ecfg, config, dcfg, device)
     camera = camera_from_dataset(dcfg, robot)

@@ -157,6 +157,14 @@ def load_room_graph(path: str | os.PathLike) -> dict:
         return json.load(f)
 
 
+def graph_of(plan_dir, plan, radius: float) -> dict:
+    """The room graph of a floor plan folder: its ``room_graph.json``, else built."""
+    from pathlib import Path
+
+    f = Path(plan_dir) / "room_graph.json"
+    return load_room_graph(f) if f.is_file() else room_graph(plan, radius)
+
+
 def neighbours(graph: dict) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {r["name"]: [] for r in graph["rooms"]}
     for e in graph["edges"]:
@@ -193,7 +201,11 @@ def _breadth_first(nb: dict[str, list[str]], start: str) -> tuple[dict[str, str 
 def room_path(graph: dict, start: str, goal: str) -> list[str] | None:
     """A fewest-edges route of rooms from ``start`` to ``goal`` (ties: alphabetical), None when
     the goal room is not reachable or either room is not in the graph."""
-    nb = neighbours(graph)
+    return route_of(neighbours(graph), start, goal)
+
+
+def route_of(nb: dict[str, list[str]], start: str, goal: str) -> list[str] | None:
+    """:func:`room_path` on a neighbour map (:func:`neighbours`), for callers that keep one."""
     if start not in nb or goal not in nb:
         return None
     prev = _breadth_first(nb, start)[0]

@@ -719,10 +719,9 @@ def room_goal(plan_dir, plan: FloorPlan, radius: float, margin: float, space: Ac
     the room's point and geodesic, the behaviour sequence (:func:`indoornav.nav.roomnav.room_goal_instructions`)."""
     from .nav.roomnav import RoomTask, room_goal_instructions
     from .nav.world import World
-    from .roomgraph import load_room_graph, room_graph
+    from .roomgraph import graph_of
 
-    f = Path(plan_dir) / "room_graph.json"
-    graph = load_room_graph(f) if f.is_file() else room_graph(plan, radius)
+    graph = graph_of(plan_dir, plan, radius)
     world = World(plan, radius, space, success, margin=margin)
     return room_goal_instructions(RoomTask(world, graph), float(start_xy[0]), float(start_xy[1]), goal_room)
 
@@ -741,10 +740,9 @@ def behavior_segments(behaviors: list[str], rooms: list[str]) -> list[dict[str, 
 def room_route(plan_dir, plan: FloorPlan, radius: float, start_xy, goal_xy) -> dict[str, Any]:
     """The room-level instruction of a start and goal: their rooms, the fewest-doors route on the
     room graph (``room_graph.json`` beside the plan, else built) and its number of doors."""
-    from .roomgraph import load_room_graph, room_graph, room_path
+    from .roomgraph import graph_of, room_path
 
-    f = Path(plan_dir) / "room_graph.json"
-    graph = load_room_graph(f) if f.is_file() else room_graph(plan, radius)
+    graph = graph_of(plan_dir, plan, radius)
     names = {int(k): str(v) for k, v in plan.room_names.items()}
     a = names.get(int(plan.room_at(np.array([start_xy[0]]), np.array([start_xy[1]]))[0]), "")
     b = names.get(int(plan.room_at(np.array([goal_xy[0]]), np.array([goal_xy[1]]))[0]), "")

@@ -160,28 +160,15 @@ def evaluate_rooms_stage(checkpoints: dict[str, str | os.PathLike], areas: dict[
     ``{area}.segments.parquet``, ``{area}.png`` and ``summary.json`` in ``out_dir``."""
     import pandas as pd
 
-    from ..evaluation import evaluation_config, load_world, make_renderer
+    from ..evaluation import load_world, make_renderer, stage_setup
     from ..learning import CheckpointError, load_checkpoint
-    from ..planning import seed_ompl
-    from ..roomgraph import load_room_graph, room_graph
+    from ..roomgraph import graph_of
     from .mapping import camera_from_dataset
     from .policies import RecurrentNetPolicy
 
-    ecfg = evaluation_config(config.get("evaluation"), trajectories=config.get("trajectories"))
     rcfg = rooms_config((config.get("evaluation") or {}).get("rooms"), config.get("models"))
-    seed = int(config.get("seed", 0))
-    seed_ompl(derive_seed(seed, "evaluate_rooms", dataset))
-    dcfg = (config.get("datasets") or {}).get(dataset)
-    if dcfg is None:
-        raise EvaluationError(f"datasets.{dataset}: missing from the config (needed for the camera of the online renders)")
-    robot = config.get("robot") or {}
-    traj = config.get("trajectories") or {}
-    lcfg = config.get("learning") or {}
+    ecfg, seed, dcfg, robot, traj, lcfg = stage_setup(config, dataset, "evaluate_rooms")
     margin, look = float(traj.get("margin", 0.05)), float(traj.get("lookahead_m", 0.6))
-    if int(lcfg.get("num_threads") or 0) > 0:
-        import torch
-
-        torch.set_num_threads(int(lcfg["num_threads"]))
     camera = camera_from_dataset(dcfg, robot)
     missing = [m for m in room_models(rcfg) if m not in checkpoints]
     if missing:
@@ -203,9 +190,7 @@ def evaluate_rooms_stage(checkpoints: dict[str, str | os.PathLike], areas: dict[
     splits = [("test", a, f) for a, f in sorted(areas.items())] + [("train", a, f) for a, f in sorted((train_areas or {}).items())]
     for split, area, files in splits:
         world = load_world(files["floorplan"], config, area)
-        gfile = Path(files["floorplan"]) / "room_graph.json"
-        graph = load_room_graph(gfile) if gfile.is_file() else room_graph(world.plan, float(robot.get("radius", 0.18)))
-        task = RoomTask(world, graph)
+        task = RoomTask(world, graph_of(files["floorplan"], world.plan, float(robot.get("radius", 0.18))))
         if renderer_factory is not None:
             renderer = renderer_factory(world.plan, dcfg, robot, files)
         else:

@@ -38,7 +38,7 @@ import numpy as np
 from ..actions import STOP, TURN_LEFT
 from ..classes import room_type
 from .policies import Policy
-from .world import Episode, EvaluationError, World, grid_geodesic
+from .world import Episode, EvaluationError, World, grid_geodesic, largest_component
 
 COMMANDS: tuple[str, ...] = ("cross_doorway", "follow_hallway", "traverse_room", "stop")
 COMMAND_ID: dict[str, int] = {c: i for i, c in enumerate(COMMANDS)}
@@ -161,17 +161,9 @@ class RoomTask:
 
     # -- the route ---------------------------------------------------------------------------
     def route(self, start: str, goal: str) -> list[str] | None:
-        from ..roomgraph import _breadth_first
+        from ..roomgraph import route_of
 
-        if start not in self.nb or goal not in self.nb:
-            return None
-        prev = _breadth_first(self.nb, start)[0]
-        if goal not in prev:
-            return None
-        out = [goal]
-        while prev[out[-1]] is not None:
-            out.append(prev[out[-1]])
-        return out[::-1]
+        return route_of(self.nb, start, goal)
 
     def entry_point(self, a: str, b: str, near: tuple[float, float] | None = None) -> tuple[float, float, tuple[float, float]]:
         """(x, y, portal): where the robot stands once through the portal from room ``a`` into
@@ -234,15 +226,8 @@ class RoomTask:
         valid start in a room, a random goal room at that many doors, reachable within
         ``max_geodesic`` (the point-goal episodes' bound: on a large floor a room 16 doors and
         97 m away is beyond the expert's 500 steps)."""
-        import cv2
-
         rng = np.random.default_rng(seed)
-        nlab, lab = cv2.connectedComponents(self.valid.astype(np.uint8), connectivity=8)
-        if nlab <= 1:
-            raise EvaluationError("the inflated floor plan has no free cell; check robot.radius")
-        sizes = np.bincount(lab.ravel())
-        sizes[0] = 0
-        main = lab == int(np.argmax(sizes))
+        main = largest_component(self.valid)
         rooms_px = self.plan.rooms
         # a start room drawn uniformly (a hallway is not more likely for being large), then a cell
         cells = {nm: np.argwhere(main & self.region(nm)) for nm in sorted(self.ids)}

@@ -218,16 +218,14 @@ def _room_tasks(plans: dict[str, dict], config: dict) -> dict:
     """The :class:`~indoornav.nav.roomnav.RoomTask` of each training area (its room graph from
     ``room_graph.json`` beside the floor plan, else built)."""
     from ..evaluation import load_world
-    from ..roomgraph import load_room_graph, room_graph
+    from ..roomgraph import graph_of
     from .roomnav import RoomTask
 
     out = {}
     radius = float((config.get("robot") or {}).get("radius", 0.18))
     for area, files in plans.items():
         world = load_world(files["floorplan"], config, area)
-        f = Path(files["floorplan"]) / "room_graph.json"
-        graph = load_room_graph(f) if f.is_file() else room_graph(world.plan, radius)
-        out[area] = RoomTask(world, graph)
+        out[area] = RoomTask(world, graph_of(files["floorplan"], world.plan, radius))
     return out
 
 

@@ -86,6 +86,18 @@ def grid_geodesic(free: np.ndarray, seeds_rc: np.ndarray, seed_values: np.ndarra
     return D
 
 
+def largest_component(valid: np.ndarray) -> np.ndarray:
+    """The largest 8-connected component of the valid cells (where episodes are drawn)."""
+    import cv2
+
+    nlab, lab = cv2.connectedComponents(np.asarray(valid, np.uint8), connectivity=8)
+    if nlab <= 1:
+        raise EvaluationError("the inflated floor plan has no free cell; check robot.radius and the floor plan")
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    return lab == int(np.argmax(sizes))
+
+
 class GridWorld:
     """Validity, motion checks and geodesic distances on a floor plan inflated by the robot radius."""
 
@@ -149,15 +161,8 @@ class GridWorld:
 
     def sample_pairs(self, n: int, seed: int, min_geodesic: float = 1.0, max_geodesic: float = 1e9) -> list[tuple]:
         """``n`` (start_x, start_y, start_yaw, goal_x, goal_y) with geodesic distance in range."""
-        import cv2
-
         rng = np.random.default_rng(seed)
-        nlab, lab = cv2.connectedComponents(self.valid.astype(np.uint8), connectivity=8)
-        if nlab <= 1:
-            raise EvaluationError("the inflated floor plan has no free cell; check robot.radius and the floor plan")
-        sizes = np.bincount(lab.ravel())
-        sizes[0] = 0
-        comp = lab == int(np.argmax(sizes))
+        comp = largest_component(self.valid)
         cells = np.argwhere(comp)
         out = []
         tries = 0
