@@ -759,12 +759,14 @@ class PlanPool:
 
     @staticmethod
     def _main_importable() -> bool:
-        """A child re-imports ``__main__``; an interactive or stdin session has none to import."""
+        """A child re-imports ``__main__`` from its module name or its file. ``python -c`` (and
+        pytest-xdist's workers) have neither, and the child has nothing to re-import; a stdin
+        session (``python - <<EOF``) names a file, ``<stdin>``, that a child cannot run."""
         import sys
 
         main = sys.modules.get("__main__")
         f = getattr(main, "__file__", None)
-        return getattr(main, "__spec__", None) is not None or (f is not None and Path(f).is_file())
+        return getattr(main, "__spec__", None) is not None or f is None or Path(f).is_file()
 
     def _context(self):
         import multiprocessing as mp
