@@ -8,6 +8,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.indoornav-installed
 CORES  ?= 2
+# The suite on two pytest-xdist workers; tests/conftest.py keeps each file (and the tiny
+# reference run) on one worker. PYTEST_ARGS='-n 0' runs it in one process.
+PYTEST_ARGS ?= -n 2 --dist loadgroup
 
 .PHONY: run test setup system-deps lint lock clean-results
 

@@ -49,3 +49,14 @@ def tiny_run(tmp_path_factory):
     res = run_workflow(d, cfg, timeout=1500)
     assert res.returncode == 0, res.stderr[-4000:]
     return d, cfg
+
+
+def pytest_collection_modifyitems(config, items):
+    """Groups for pytest-xdist's ``--dist loadgroup`` (the Makefile's ``make test``): each test
+    file stays on one worker, so its module fixtures are built once, and every test of the tiny
+    reference run shares one worker, so the run is made once. No effect without xdist."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        group = "tiny_run" if "tiny_run" in getattr(item, "fixturenames", ()) else item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))
