@@ -76,6 +76,6 @@ learning:
 evaluation:
   episodes_per_area: 30
   max_steps: 500
-  # room goals ("go to conferenceRoom_2"), per door count; null policies: expert,
+  # room goals ("go to conferenceRoom_2"), 30 per door count (1, 2, 3+); null policies: expert,
   # mapping_agent+rooms, the default models sent to the room's point, behavior_gru+rooms
-  rooms: {episodes_per_area: 30, policies: null}
+  rooms: {episodes_per_area: 90, policies: null}

@@ -1,7 +1,7 @@
 # The larger learning run, on top of config/config.yaml:
 #   .venv/bin/snakemake --cores 2 --profile workflow/profiles/default --configfile config/learning.yaml
-# Four training floors (Area_1, Area_2 and 2 more seeded synthetic floors), 60 expert paths per
-# floor (240 paths, about 30k depth frames), depth-only renders (what the policies read), the
+# Six training floors (Area_1, Area_2 and 4 more seeded synthetic floors), 60 expert paths per
+# floor (360 paths, about 47k depth frames), depth-only renders (what the policies read), the
 # mapping policy by behaviour cloning, and 100 evaluation episodes on the unseen Area_3
 # and on the training floor Area_1 (the figures of config/README.md's learning section).
 # About 90 minutes on 2 cores shared with other jobs (room goals included); CUDA is used when present. More floors: raise
@@ -33,7 +33,7 @@ default_models: [map_gru]
 learning:
   train_areas: [Area_1, Area_2]
   test_areas: [Area_3]
-  extra_synthetic_floors: 2
+  extra_synthetic_floors: 4
   epochs: 10
   # DAgger is off: on the default run it made the policy worse (0.83 -> 0.23 on Area_3; see
   # README). Turn it on to study it: {enabled: true, rounds: 2, episodes_per_round: 48, epochs: 2}
@@ -44,4 +44,4 @@ evaluation:
   compare_learned_stop: false # reported by the default run; halves the evaluation here
   # room goals: the behaviour policy under the room-graph planner against map_gru sent to the
   # room's point (the classical agent's rows are the default run's)
-  rooms: {episodes_per_area: 30, policies: [expert, map_gru, behavior_gru+rooms]}
+  rooms: {episodes_per_area: 90, policies: [expert, map_gru, behavior_gru+rooms]}

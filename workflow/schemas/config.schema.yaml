@@ -276,7 +276,7 @@ properties:
         description: "Room-goal episodes (go to conferenceRoom_2), the evaluate_rooms rule; in the default target when default_models is not empty."
         properties:
           enabled: {type: boolean, default: true}
-          episodes_per_area: {type: integer, minimum: 1, default: 30, description: "Seeded room-goal episodes per area, as evenly as the room graph allows over 1, 2 and 3+ doors."}
+          episodes_per_area: {type: integer, minimum: 1, default: 90, description: "Seeded room-goal episodes per area, as evenly as the room graph allows over 1, 2 and 3+ doors."}
           policies:
             type: [array, "null"]
             items: {type: string, pattern: "^[A-Za-z0-9_.-]+(\\+rooms)?$"}
