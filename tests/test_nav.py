@@ -307,3 +307,39 @@ def test_sequences_select_and_concatenate_roundtrip(world, renderer):
     back = Sequences.concatenate(parts)
     assert back.content_hash() == seqs.content_hash()
     assert len(back) == sum(len(p) for p in parts)
+
+
+def test_no_turn_back_breaks_the_left_right_limit_cycle(world, renderer, tmp_path):
+    """A network that always prefers to undo its last turn stays on its start pose for the whole
+    episode (a left-right limit cycle); with ``no_turn_back`` (the default) it never takes a turn
+    opposite to the one just made, and so leaves the start."""
+    import torch
+
+    mcfg = model_config({"type": "cnn_gru", "hidden": 16, "encoder_channels": [4]})
+    seqs, eps = _expert_sequences(world, renderer, 1, 43, mcfg)
+    ck = train_sequences(seqs, tmp_path, mcfg, learning_config({"epochs": 1, "val_fraction": 0.0, "num_threads": 1}), 0)
+
+    class UndoLastTurn(torch.nn.Module):
+        """Logits: the turn opposite to the previous action first, FORWARD second."""
+
+        def forward(self, batch, h):
+            pa = batch["prev_action"]
+            la = torch.zeros(pa.shape + (4,))
+            la[..., MOVE_FORWARD] = 1.0
+            la[..., TURN_RIGHT] = torch.where(pa == TURN_LEFT, 5.0, 0.0)
+            la[..., TURN_LEFT] = torch.where(pa == TURN_LEFT, 0.0, 5.0)
+            return la, None, h
+
+    lengths = {}
+    for rule in (True, False):
+        pol = RecurrentNetPolicy(ck, "net", "cpu", no_turn_back=rule)
+        pol.model = UndoLastTurn()
+        ro = simulate(world, eps, pol, 0, renderer, 60)
+        a = ro.actions[0]
+        reversals = int(np.sum(((a[:-1] == TURN_LEFT) & (a[1:] == TURN_RIGHT)) | ((a[:-1] == TURN_RIGHT) & (a[1:] == TURN_LEFT))))
+        lengths[rule] = ro.records[0]["path_length"]
+        if rule:
+            assert reversals == 0
+        else:
+            assert reversals >= 50  # L R L R ... from the first step on
+    assert lengths[False] == 0.0 and lengths[True] > 1.0

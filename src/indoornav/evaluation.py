@@ -56,7 +56,8 @@ EVAL_DEFAULTS: dict[str, Any] = {
     "nthreads": 0,
     "figure_scale": 2,
     "collision_aware": True,  # networks mask FORWARD at headings where it was just blocked (NetworkPolicy)
-    "compare_plain": False,  # also evaluate every network without collision-aware decoding ("<name>_plain")
+    "no_turn_back": True,  # networks never undo their last turn in place (RecurrentNetPolicy)
+    "compare_plain": False,  # also evaluate every network without the decoding rules ("<name>_plain")
     "compare_learned_stop": True,  # also evaluate recurrent networks with their own STOP ("<name>_learned_stop")
     "train_floors": None,  # training areas evaluated beside the test areas (None: the first of learning.train_areas)
 }
@@ -191,6 +192,7 @@ def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: d
     look = float(traj.get("lookahead_m", 0.6))
     camera = camera_from_dataset(dataset_cfg, robot)
     ca = bool(ecfg["collision_aware"])
+    ntb = bool(ecfg.get("no_turn_back", True))
     pols: list[Policy] = []
     for name, path in checkpoints.items():
         ck = load_checkpoint(path)
@@ -199,11 +201,12 @@ def network_policies(checkpoints: dict, ecfg: dict, config: dict, dataset_cfg: d
         if ck["model_config"].get("condition") == "behavior":
             raise EvaluationError(f"{path}: a behaviour-conditioned policy ({name}) needs the room-graph planner's commands; "
                                   f"evaluate it with the evaluate_rooms rule (evaluation.rooms.policies: {name}+rooms)")
-        pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin, look))
+        pols.append(RecurrentNetPolicy(ck, name, device, "goal_sensor", ca, camera, robot, margin, look, ntb))
         if ecfg.get("compare_learned_stop"):
-            pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin, look))
-        if ecfg.get("compare_plain") and ca:
-            pols.append(RecurrentNetPolicy(ck, f"{name}_plain", device, "goal_sensor", False, camera, robot, margin, look))
+            pols.append(RecurrentNetPolicy(ck, f"{name}_learned_stop", device, "learned", ca, camera, robot, margin, look, ntb))
+        if ecfg.get("compare_plain") and (ca or ntb):
+            pols.append(RecurrentNetPolicy(ck, f"{name}_plain", device, "goal_sensor", False, camera, robot, margin, look,
+                                           False))
     return pols
 
 

@@ -137,6 +137,7 @@ rule evaluate_rooms:
                 keep=(
                     "max_steps",
                     "collision_aware",
+                    "no_turn_back",
                     "nthreads",
                     "figure_scale",
                     "rooms",

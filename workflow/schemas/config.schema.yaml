@@ -266,7 +266,8 @@ properties:
       nthreads: {type: integer, minimum: 0, default: 0, description: Embree threads of the online renderer (0 - all).}
       figure_scale: {type: integer, minimum: 1, default: 2}
       collision_aware: {type: boolean, default: true, description: A learned policy does not repeat a forward move that just collided.}
-      compare_plain: {type: boolean, default: false, description: Also evaluate each network without collision-aware decoding.}
+      no_turn_back: {type: boolean, default: true, description: "A learned policy never undoes its last turn in place (a left right after a right): that is a return to the pose of two steps before, and a greedy policy that does it once can repeat it for the rest of the episode."}
+      compare_plain: {type: boolean, default: false, description: "Also evaluate each network without the decoding rules (collision_aware, no_turn_back)."}
       compare_learned_stop: {type: boolean, default: true, description: "Also evaluate each recurrent network with its own STOP (<name>_learned_stop); the default STOP is the goal sensor's."}
       train_floors: {type: [array, "null"], items: {type: string}, default: null, description: "Training areas evaluated beside the test areas (null - the first of learning.train_areas)."}
       rooms:

@@ -117,6 +117,13 @@ class CollisionMemory:
 class RecurrentNetPolicy(Policy):
     """A trained recurrent policy (:mod:`indoornav.nav.models`) in the loop, greedy over its logits.
 
+    Decoding rules (``evaluation.collision_aware``, ``evaluation.no_turn_back``): a FORWARD at a
+    heading that was just blocked is replaced by a turn (:class:`CollisionMemory`), and a turn
+    that undoes the turn just made (a left right after a right) is never taken: it brings the
+    robot back to the pose of two steps before, and a greedy recurrent policy that does it once
+    tends to do it for the rest of the episode (a left-right limit cycle). The expert's
+    demonstrations never contain one.
+
     Keeps the GRU state and, for ``map_gru``, the :class:`EgoMap` of every episode. With
     ``record=True`` the inputs of every call are kept in ``last_inputs`` (DAgger stores them).
     """
@@ -125,7 +132,7 @@ class RecurrentNetPolicy(Policy):
 
     def __init__(self, ck: dict, name: str = "model", device: str = "auto", stop: str = "goal_sensor",
                  avoid_collisions: bool = True, camera=None, robot: dict | None = None, margin: float = 0.05,
-                 lookahead: float = 0.6):
+                 lookahead: float = 0.6, no_turn_back: bool = True):
         import torch
 
         from ..learning import pick_device
@@ -143,6 +150,7 @@ class RecurrentNetPolicy(Policy):
             raise ValueError(f"stop = {stop!r}: expected goal_sensor or learned")
         self.stop = stop
         self.avoid_collisions = bool(avoid_collisions)
+        self.no_turn_back = bool(no_turn_back)
         self.camera = camera
         self.map_spec = MapSpec.from_config(self.mcfg, robot, margin) if "egomap" in self.inputs else None
         if self.map_spec is not None and camera is None:
@@ -211,9 +219,14 @@ class RecurrentNetPolicy(Policy):
             logits = la[:, 0].cpu().numpy()
         if self.record:
             self.last_inputs = {k: v[:, 0] for k, v in arrs.items() if k in ("egomap", "subgoal", "plan_action")}
-        if self.stop == "goal_sensor":
+        if self.stop == "goal_sensor" or self.no_turn_back:
             logits = logits.copy()
+        if self.stop == "goal_sensor":
             logits[:, STOP] = -np.inf
+        if self.no_turn_back:
+            pa = np.asarray(prev_action, np.int64)
+            logits[pa == TURN_LEFT, TURN_RIGHT] = -np.inf
+            logits[pa == TURN_RIGHT, TURN_LEFT] = -np.inf
         act = logits.argmax(1).astype(np.int64)
         if self.stop == "goal_sensor":
             act[rho <= self.success - 1e-3] = STOP
