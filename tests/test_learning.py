@@ -267,3 +267,19 @@ def test_dagger_from_scratch_retrains_on_the_aggregate(run, tmp_path):
     assert [r["stage"] for r in ck["metrics"]] == ["bc"] * 2 + ["dagger0"] * 3
     round0 = load_checkpoint(tmp_path / "models" / "bc_dagger" / "round_0" / "last.pt")
     assert round0["ident"]["init_hash"] is None
+
+
+def test_a_cuda_device_that_is_not_there_is_a_config_error():
+    """learning.device: cuda on a machine (or a torch build) without it names the key and the
+    fix instead of failing deep in torch; auto and cpu always work."""
+    import torch
+
+    from indoornav.config import ConfigError
+    from indoornav.learning import pick_device
+
+    assert pick_device("cpu").type == "cpu"
+    assert pick_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    missing = "cuda" if n == 0 else f"cuda:{n}"
+    with pytest.raises(ConfigError, match=r"learning\.device.*use auto"):
+        pick_device(missing)

@@ -41,11 +41,25 @@ class LearningError(ValueError):
 # ----------------------------------------------------------------------------------------
 
 def pick_device(name: str = "auto"):
+    """``learning.device``: ``auto`` (CUDA when this torch sees a device), ``cpu`` or ``cuda[:k]``.
+    A CUDA device that is not there is a clear error here, not a traceback from deep in torch."""
     import torch
+
+    from .config import ConfigError
 
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError) as e:
+        raise ConfigError(f"config key 'learning.device': {name!r} is not a torch device ({e}); use auto, cpu or cuda[:k]") from None
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0 or (dev.index is not None and dev.index >= n):
+            build = f"CUDA {torch.version.cuda}" if torch.version.cuda else "a CPU-only build"
+            raise ConfigError(f"config key 'learning.device': {name!r}, but this torch {torch.__version__} ({build}) sees "
+                              f"{n} CUDA device(s); use auto (CUDA when present) or cpu")
+    return dev
 
 
 # ----------------------------------------------------------------------------------------
