@@ -90,31 +90,31 @@ def export_pngs(index_paths: Sequence[str | os.PathLike], out_dir: str | os.Path
     n_files = n_frames = 0
     with atomic_dir(out_dir) as tmp:
         for p in find_shards(index_paths):
-            sh = open_shard(p)
-            mods = list(modalities or sh.modalities)
-            missing = [m for m in mods if m not in sh.modalities]
-            if missing:
-                raise ExportError(f"{p}: modalities {missing} not rendered (it holds {sh.modalities})")
-            df = sh.frames.copy()
-            area = str(sh.meta.get("area", p.parent.parent.name))
-            shard = str(sh.meta.get("shard", p.parent.name))
-            d = tmp / area / shard
-            for m in mods:
-                (d / m).mkdir(parents=True, exist_ok=True)
-                names = [frame_file(m, a, s) for a, s in zip(df["path_id"], df["step"])]
-                imgs = sh.read_all(m)
-                if m in ("instance", "room"):  # int32 as stored -> uint16 PNG; depth is stored in mm already
-                    imgs = encode_for_png(m, imgs)
-                for name, img in zip(names, imgs[df["frame"].to_numpy()]):
-                    (d / name).write_bytes(_png(img, compression))
-                df[m] = names
-                n_files += len(names)
-            n_frames += len(df)
-            meta = dict(sh.meta)
-            meta.pop("container", None)
-            meta["png"] = {"depth": "uint16 mm, 0 = no hit", "semantic": "uint8 class id, 255 = no hit",
-                           "instance": "uint16, 65535 = no hit", "room": "uint16 room id, 0 = none"}
-            write_parquet_atomic(df.drop(columns=["frame"]), d / "frames.parquet", metadata=meta)
+            with open_shard(p) as sh:
+                mods = list(modalities or sh.modalities)
+                missing = [m for m in mods if m not in sh.modalities]
+                if missing:
+                    raise ExportError(f"{p}: modalities {missing} not rendered (it holds {sh.modalities})")
+                df = sh.frames.copy()
+                area = str(sh.meta.get("area", p.parent.parent.name))
+                shard = str(sh.meta.get("shard", p.parent.name))
+                d = tmp / area / shard
+                for m in mods:
+                    (d / m).mkdir(parents=True, exist_ok=True)
+                    names = [frame_file(m, a, s) for a, s in zip(df["path_id"], df["step"])]
+                    imgs = sh.read_all(m)
+                    if m in ("instance", "room"):  # int32 as stored -> uint16 PNG; depth is stored in mm already
+                        imgs = encode_for_png(m, imgs)
+                    for name, img in zip(names, imgs[df["frame"].to_numpy()]):
+                        (d / name).write_bytes(_png(img, compression))
+                    df[m] = names
+                    n_files += len(names)
+                n_frames += len(df)
+                meta = dict(sh.meta)
+                meta.pop("container", None)
+                meta["png"] = {"depth": "uint16 mm, 0 = no hit", "semantic": "uint8 class id, 255 = no hit",
+                               "instance": "uint16, 65535 = no hit", "room": "uint16 room id, 0 = none"}
+                write_parquet_atomic(df.drop(columns=["frame"]), d / "frames.parquet", metadata=meta)
     return {"frames": n_frames, "files": n_files}
 
 
@@ -141,13 +141,23 @@ def export_lerobot(index_paths: Sequence[str | os.PathLike], out_dir: str | os.P
     """A LeRobotDataset (v3.0) of the rendered frames: one episode per expert path (in area,
     shard, path order). ``fps`` is nominal (one action per frame; ``timestamp = frame_index /
     fps``); the path's own step index is kept as ``observation.step``. Needs rgb and depth."""
+    from .data import find_shards, open_shard
+
+    shards = [open_shard(p) for p in find_shards(index_paths)]
+    try:
+        return _write_lerobot(shards, index_paths, out_dir, fps, robot_type, max_file_mb)
+    finally:
+        for sh in shards:
+            sh.close()
+
+
+def _write_lerobot(shards, index_paths, out_dir, fps, robot_type, max_file_mb) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from .actions import N_ACTIONS
-    from .data import find_shards, open_shard, point_goal
+    from .data import point_goal
 
-    shards = [open_shard(p) for p in find_shards(index_paths)]
     if not shards:
         raise ExportError(f"no rendered shards in {list(map(str, index_paths))}")
     for sh in shards:
