@@ -378,11 +378,17 @@ def area_inputs(areas) -> dict[str, dict[str, str]]:
     }
 
 
-def single_thread_default(cfg: dict) -> dict:
+def single_thread_default(cfg: dict, threads: int | None = None) -> dict:
     """``cfg`` with ``learning.num_threads`` 1 unless set: one torch thread measured 3x faster
-    than two on the 2-core machine (bench/train.py)."""
+    than two on the 2-core machine (bench/train.py). With ``threads`` (the job's), an
+    ``evaluation.nthreads`` of 0 (all cores) becomes that many Embree threads, so that jobs
+    running side by side do not each take every core."""
     cfg = dict(cfg)
     learning = dict(cfg.get("learning") or {})
     learning["num_threads"] = learning.get("num_threads") or 1
     cfg["learning"] = learning
+    if threads is not None and "evaluation" in cfg:
+        ev = dict(cfg["evaluation"] or {})
+        ev["nthreads"] = int(ev.get("nthreads") or 0) or max(1, int(threads))
+        cfg["evaluation"] = ev
     return cfg

@@ -29,7 +29,7 @@ rule evaluate:
         "benchmarks/evaluate/{dataset}/{model}.tsv"
     conda:
         "../envs/indoornav.yaml"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=4000,
         runtime=120,
@@ -122,7 +122,7 @@ rule evaluate_rooms:
         "benchmarks/evaluate/{dataset}/rooms.tsv"
     conda:
         "../envs/indoornav.yaml"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=4000,
         runtime=120,

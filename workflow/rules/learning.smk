@@ -62,7 +62,7 @@ rule dagger:
         "benchmarks/train/{dataset}/{model}_dagger.tsv"
     conda:
         "../envs/indoornav.yaml"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=6000,
         runtime=180,

@@ -8,7 +8,7 @@ from indoornav.nav.roomeval import evaluate_rooms_stage
 
 log = setup_logging(snakemake.log[0])
 checkpoints = {name: getattr(snakemake.input, name) for name in snakemake.params.models}
-cfg = single_thread_default(snakemake.params.config)
+cfg = single_thread_default(snakemake.params.config, snakemake.threads)
 out_dir = Path(snakemake.output.summary).parent
 summary = evaluate_rooms_stage(checkpoints, area_inputs(snakemake.params.areas), out_dir, cfg,
                                snakemake.wildcards.dataset, train_areas=area_inputs(snakemake.params.train_floors))

@@ -436,7 +436,7 @@ def dagger_stage(frames, plans: dict[str, dict], bc_checkpoint, out_checkpoint, 
     for area, files in sorted(areas.items()):
         worlds[area] = load_world(files["floorplan"], config, area)
         renderers[area] = (renderer_factory(worlds[area].plan, dcfg, robot, files) if renderer_factory is not None
-                           else make_renderer(files["mesh"], files["labels"], worlds[area].plan, dcfg, robot))
+                           else make_renderer(files["mesh"], files["labels"], worlds[area].plan, dcfg, robot, 1))
     per_area = max(1, int(math.ceil(int(dag["episodes_per_round"]) / max(1, len(areas)))))
     ck, state = bc, bc["model_state"]
     rounds = []
