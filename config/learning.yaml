@@ -4,8 +4,8 @@
 # floor (360 paths, about 47k depth frames), depth-only renders (what the policies read), the
 # mapping policy by behaviour cloning, and 100 evaluation episodes on the unseen Area_3
 # and on the training floor Area_1 (the figures of config/README.md's learning section).
-# About 90 minutes on 2 cores shared with other jobs (room goals included); CUDA is used when present. More floors: raise
-# learning.extra_synthetic_floors (each adds ~8k frames and ~2 minutes of replay per stage);
+# About 52 minutes on 2 cores shared with another evaluation (room goals included); CUDA is used when present. More floors: raise
+# learning.extra_synthetic_floors (each adds ~8k frames and a few minutes of training);
 # add cnn_gru to default_models to train the recurrent depth policy too.
 datasets:
   depth64:
