@@ -181,7 +181,7 @@ def evaluate_rooms_stage(checkpoints: dict[str, str | os.PathLike], areas: dict[
         cks[name] = ck
     nets = {name: (lambda ck=ck, name=name: RecurrentNetPolicy(ck, name, str(lcfg.get("device", "auto")), "goal_sensor",
                                                                bool(ecfg["collision_aware"]), camera, robot, margin, look,
-                                                               bool(ecfg.get("no_turn_back", True))))
+                                                               bool(ecfg["no_turn_back"])))
             for name, ck in cks.items()}
     out_dir = Path(out_dir)
     summary: dict[str, Any] = {"dataset": dataset, "seed": seed, "config": rcfg, "versions": versions(), "areas": {}}
